@@ -1,0 +1,240 @@
+"""Controller contract, gain sets and the guidance signal a controller receives."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, NamedTuple, Protocol, runtime_checkable
+
+import numpy as np
+
+from ..errors import ParameterError
+
+__all__ = [
+    "Guidance",
+    "Controller",
+    "FlatnessGains",
+    "CascadedGains",
+    "hurwitz_poles",
+    "is_hurwitz",
+    "gains_from_poles",
+]
+
+
+class Guidance(NamedTuple):
+    """What one control step gives each agent's controller (batched over agents).
+
+    Attributes
+    ----------
+    pos : ndarray, shape (n, 3)
+        Measured guidance position X^d_i of eq. (30), m.
+    ff : ndarray, shape (n, 4, 3)
+        Feedforward derivatives of the guidance vector, orders 1..4 (``ff[:, k-1, axis]``
+        is the k-th derivative of X^d, Y^d or Z^d): zeros without feedforward, the
+        observer's (saturated) estimates, or the ideal values. m/s^k.
+    yaw : ndarray, shape (n, 3)
+        Desired yaw psi^d and its first two derivatives, rad, rad/s, rad/s^2.
+    """
+
+    pos: np.ndarray
+    ff: np.ndarray
+    yaw: np.ndarray
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """Contract of a team controller used by the reference (numpy) simulator backend.
+
+    An implementation must provide
+
+    - ``reset()``: forget any internal memory (called once before a run);
+    - ``update(t, x, guidance) -> u``: ``t`` time in s, ``x`` the **measured** own states of
+      all agents, shape (n, 12), ``guidance`` a :class:`Guidance`; returns the inputs
+      ``u = [F_T, tau_phi, tau_theta, tau_psi]`` of shape (n, 4) in N and N m, before the
+      actuator limits (the simulator clips them).
+
+    Agent i's row of the result may depend only on row i of ``x`` and of ``guidance``
+    (decentralization): the simulator never passes anything else. Built-in laws are also
+    compiled into the fast engine; a user-written controller runs on the numpy backend.
+    """
+
+    def reset(self) -> None: ...
+
+    def update(self, t: float, x: np.ndarray, guidance: Guidance) -> np.ndarray: ...
+
+
+def _as_gain_tuple(name: str, values: Any, n: int) -> tuple[float, ...]:
+    arr = np.asarray(values, dtype=float).reshape(-1)
+    if arr.shape != (n,):
+        raise ParameterError(f"{name} = {values!r} must have {n} entries (k1..k{n})")
+    for k, v in enumerate(arr):
+        if not math.isfinite(v):
+            raise ParameterError(f"{name}[{k}] = {v!r} must be finite")
+    return tuple(float(v) for v in arr)
+
+
+def hurwitz_poles(gains: tuple[float, ...]) -> np.ndarray:
+    """Roots of s^n + k_n s^(n-1) + ... + k_2 s + k_1 for gains (k_1, ..., k_n).
+
+    The closed-loop error polynomial of the chains (10), (15)/(18) (eq. 36's A_c).
+    """
+    k = np.asarray(gains, dtype=float)
+    return np.roots(np.concatenate([[1.0], k[::-1]]))
+
+
+def is_hurwitz(gains: tuple[float, ...]) -> bool:
+    """All roots of the gain polynomial have negative real part."""
+    return bool(np.all(hurwitz_poles(gains).real < 0.0))
+
+
+def gains_from_poles(poles: Any) -> tuple[float, ...]:
+    """(k_1, ..., k_n) such that s^n + k_n s^(n-1) + ... + k_1 = prod(s - p_i).
+
+    Parameters
+    ----------
+    poles : array_like, shape (n,)
+        Desired closed-loop poles (rad/s), closed under conjugation, real part < 0.
+    """
+    p = np.asarray(poles, dtype=complex).reshape(-1)
+    if p.size == 0:
+        raise ParameterError("poles is empty; give one pole per integrator of the chain")
+    for k, v in enumerate(p):
+        if not np.isfinite(v) or v.real >= 0:
+            raise ParameterError(f"poles[{k}] = {v} must be finite with negative real part")
+    c = np.poly(p)
+    if np.max(np.abs(c.imag)) > 1e-9 * max(1.0, np.max(np.abs(c.real))):
+        raise ParameterError(f"poles = {poles!r} are not closed under complex conjugation")
+    return tuple(float(v) for v in c.real[1:][::-1])
+
+
+@dataclasses.dataclass(frozen=True)
+class FlatnessGains:
+    """Gains of the flatness laws (10), (14)-(18).
+
+    Gains are given lowest order first, as the paper's ``k_1 .. k_4``:
+    v = X^(4)d - k_4 e^(3) - k_3 e^(2) - k_2 e^(1) - k_1 e.
+
+    Parameters
+    ----------
+    kx, ky : tuple of 4 floats
+        (k_1, k_2, k_3, k_4) on X and Y (units 1/s^4 .. 1/s).
+    kz : tuple of 2 floats
+        (k_1Z, k_2Z) of the altitude law (10).
+    kpsi : tuple of 2 floats
+        (k_1psi, k_2psi) of the yaw law (15)/(18).
+    """
+
+    kx: tuple[float, float, float, float]
+    ky: tuple[float, float, float, float]
+    kz: tuple[float, float]
+    kpsi: tuple[float, float]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kx", _as_gain_tuple("kx", self.kx, 4))
+        object.__setattr__(self, "ky", _as_gain_tuple("ky", self.ky, 4))
+        object.__setattr__(self, "kz", _as_gain_tuple("kz", self.kz, 2))
+        object.__setattr__(self, "kpsi", _as_gain_tuple("kpsi", self.kpsi, 2))
+
+    @classmethod
+    def paper(cls) -> "FlatnessGains":
+        """Table 2 as printed: k4X=1.0, k3X=2.5, k2X=1.8, k1X=1.3 (same on Y),
+        k2psi=17.3, k1psi=10.2, k2Z=3.1, k1Z=2.2.
+
+        Not Hurwitz under (16)-(18): s^4 + s^3 + 2.5 s^2 + 1.8 s + 1.3 has roots
+        +0.00676 +- 1.33628j (NOTES item 15).
+        """
+        return cls(kx=(1.3, 1.8, 2.5, 1.0), ky=(1.3, 1.8, 2.5, 1.0), kz=(2.2, 3.1), kpsi=(10.2, 17.3))
+
+    @classmethod
+    def paper_swapped(cls) -> "FlatnessGains":
+        """Table 2 with k_4 and k_1 swapped (a possible column typo): Hurwitz."""
+        return cls(kx=(1.0, 1.8, 2.5, 1.3), ky=(1.0, 1.8, 2.5, 1.3), kz=(2.2, 3.1), kpsi=(10.2, 17.3))
+
+    @classmethod
+    def from_bandwidth(cls, omega_xy: float, omega_z: float | None = None, omega_psi: float | None = None) -> "FlatnessGains":
+        """All poles of each chain at -omega (repeated, critically damped).
+
+        omega_z and omega_psi default to 2 omega_xy.
+        """
+        for name, w in (("omega_xy", omega_xy), ("omega_z", omega_z), ("omega_psi", omega_psi)):
+            if w is not None and (not math.isfinite(w) or w <= 0):
+                raise ParameterError(f"{name} = {w!r} must be a finite bandwidth > 0 (rad/s)")
+        wz = 2.0 * omega_xy if omega_z is None else omega_z
+        wp = 2.0 * omega_xy if omega_psi is None else omega_psi
+        kxy = gains_from_poles([-omega_xy] * 4)
+        return cls(kx=kxy, ky=kxy, kz=gains_from_poles([-wz] * 2), kpsi=gains_from_poles([-wp] * 2))
+
+    @classmethod
+    def from_poles(cls, poles_xy: Any, poles_z: Any, poles_psi: Any) -> "FlatnessGains":
+        """Gains placing the X/Y (4 poles), Z (2) and yaw (2) chains' poles."""
+        kxy = gains_from_poles(poles_xy)
+        if len(kxy) != 4:
+            raise ParameterError(f"poles_xy = {poles_xy!r} must hold 4 poles")
+        kz = gains_from_poles(poles_z)
+        kp = gains_from_poles(poles_psi)
+        if len(kz) != 2 or len(kp) != 2:
+            raise ParameterError("poles_z and poles_psi must hold 2 poles each")
+        return cls(kx=kxy, ky=kxy, kz=kz, kpsi=kp)
+
+    def poles(self) -> dict[str, np.ndarray]:
+        """Closed-loop poles of each decoupled chain under (16)-(18)."""
+        return {
+            "x": hurwitz_poles(self.kx),
+            "y": hurwitz_poles(self.ky),
+            "z": hurwitz_poles(self.kz),
+            "psi": hurwitz_poles(self.kpsi),
+        }
+
+    def hurwitz(self) -> dict[str, bool]:
+        return {k: bool(np.all(v.real < 0)) for k, v in self.poles().items()}
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {k: list(getattr(self, k)) for k in ("kx", "ky", "kz", "kpsi")}
+
+
+@dataclasses.dataclass(frozen=True)
+class CascadedGains:
+    """Gains of the inner-outer-loop baseline (the structure the paper contrasts with).
+
+    Outer loop (per horizontal axis): a = X^(2)d + kp (X^d - X) + kd (X^(1)d - Xd).
+    Altitude: eq. (10) with (kz1, kz2). Attitude loop: Theta_dd = kp_att (Theta^d - Theta)
+    - kd_att Theta_dot, with Theta^d from the flat map (A3) of the commanded acceleration.
+
+    Parameters
+    ----------
+    kp, kd : float
+        Position loop gains, 1/s^2 and 1/s. Sec. 5.3's PD baseline: kp = 1.5, kd = 0.1.
+    kz : tuple (k1, k2)
+        Altitude gains (eq. 10).
+    kp_att, kd_att : tuple of 3 floats
+        Attitude PD gains on (phi, theta, psi), 1/s^2 and 1/s.
+    max_tilt_deg : float
+        Commanded roll and pitch are clipped to this, degrees.
+    """
+
+    kp: float = 1.5
+    kd: float = 0.1
+    kz: tuple[float, float] = (2.2, 3.1)
+    kp_att: tuple[float, float, float] = (36.0, 36.0, 10.2)
+    kd_att: tuple[float, float, float] = (12.0, 12.0, 17.3)
+    max_tilt_deg: float = 35.0
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "kd", "max_tilt_deg"):
+            v = float(getattr(self, name))
+            if not math.isfinite(v) or v < 0:
+                raise ParameterError(f"{name} = {getattr(self, name)!r} must be finite and >= 0")
+            object.__setattr__(self, name, v)
+        if not 0 < self.max_tilt_deg < 89:
+            raise ParameterError(f"max_tilt_deg = {self.max_tilt_deg} must be in (0, 89) degrees")
+        object.__setattr__(self, "kz", _as_gain_tuple("kz", self.kz, 2))
+        object.__setattr__(self, "kp_att", _as_gain_tuple("kp_att", self.kp_att, 3))
+        object.__setattr__(self, "kd_att", _as_gain_tuple("kd_att", self.kd_att, 3))
+
+    @classmethod
+    def paper_pd(cls) -> "CascadedGains":
+        """Sec. 5.3's formation PD baseline, kp = 1.5, kd = 0.1 (damping 0.041, NOTES 15)."""
+        return cls(kp=1.5, kd=0.1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)

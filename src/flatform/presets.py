@@ -1,0 +1,187 @@
+"""Named scenarios and the reproduction presets of the paper's sections 5.1 and 5.3.
+
+A :class:`ReproductionPreset` is a base :class:`~flatform.scenario.Scenario` plus named
+variants (dotted-path overrides), e.g. ``with-feedforward`` / ``without-feedforward``.
+``faithful`` presets use only the paper's printed numbers (and the choices the paper leaves
+open, documented below); the others are ours and say so.
+
+Choices the paper leaves open (NOTES item 18), used by every paper preset:
+
+- vehicle: AR.Drone 2.0 (``QuadrotorParams.preset("ardrone2")``);
+- initial state: level, at rest, the formation centred at the origin at the reference
+  altitude (so the team starts 3 m (sec. 5.1) or 2 m (sec. 5.3) from r(0));
+- T_convergence of (34): 10 s; observer initial estimate: zero (the "great initial
+  deviation" the paper's saturation is meant for);
+- sec. 5.3's "radius 2 m, max speed 1.3 m/s, acceleration 0.1 m/s^2" is read as a circle
+  whose speed ramps smoothly (C^5) at 0.1 m/s^2 on average up to 1.3 m/s (NOTES item 16).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from .errors import ScenarioError
+from .scenario import Scenario
+
+__all__ = ["ReproductionPreset", "reproduction_presets", "get_reproduction", "scenario_presets", "get_scenario"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ReproductionPreset:
+    """A base scenario and its named variants."""
+
+    name: str
+    description: str
+    faithful: bool
+    base: Scenario
+    variants: dict[str, dict[str, Any]]
+    figures_like: str = ""
+
+    def scenario(self, variant: str) -> Scenario:
+        if variant not in self.variants:
+            raise ScenarioError(f"preset {self.name!r} has no variant {variant!r}; choose one of {list(self.variants)}")
+        return self.base.with_overrides({"name": f"{self.name}/{variant}", **self.variants[variant]})
+
+
+_PAPER_TEAM = {
+    "n_agents": 4,
+    "vehicle": {"preset": "ardrone2"},
+    "initial": {"mode": "explicit", "positions": [(0.0, 1.41421356237, 1.0), (-1.41421356237, 0.0, 1.0), (0.0, -1.41421356237, 1.0), (1.41421356237, 0.0, 1.0)]},
+}
+
+_PAPER_SIM = dict(
+    team=_PAPER_TEAM,
+    graph={"kind": "paper-ring"},
+    leaders=[0],
+    formation={"shape": "paper"},
+    reference={"kind": "circle", "radius": 3.0, "omega": 0.1, "paper_convention": True},
+    controller={"law": "small-angle", "gains": {"preset": "paper"}},
+    observer={"gains": "paper", "measured": "position-velocity", "discretization": "euler", "init": "zero"},
+    feedforward={"mode": "observer-saturated", "bounds": (float("inf"), 3.5e-3, 3.5e-4, 3.5e-5), "t_convergence": 10.0},
+    sim={"duration": 100.0, "dt_physics": 0.001, "control_period": 0.02, "settle_time": 30.0},
+)
+
+_FF_VARIANTS = {
+    "with-feedforward": {"feedforward.mode": "observer-saturated"},
+    "without-feedforward": {"feedforward.mode": "none"},
+}
+
+
+def _paper_simulation() -> ReproductionPreset:
+    base = Scenario.model_validate(
+        dict(_PAPER_SIM, name="paper-simulation", faithful=True,
+             description="Sec. 5.1 as printed: ring 1-2-3-4-1, leader 1, r(t) = [3 sin 0.1t, 3 cos 0.1t, 1, 0], Table 2 gains, observer (38), bounds b4..b1 = 3.5e-5, 3.5e-4, 3.5e-3, inf, small-angle law (33), 50 Hz.")
+    )
+    return ReproductionPreset("paper-simulation", base.description, True, base, dict(_FF_VARIANTS), "Figures 2 and 3")
+
+
+def _paper_simulation_stable() -> ReproductionPreset:
+    base = Scenario.model_validate(
+        dict(_PAPER_SIM, name="paper-simulation-stable", faithful=False,
+             description="Ours: sec. 5.1 with Table 2's k1 and k4 swapped (Hurwitz, NOTES 15), everything else as printed.",
+             controller={"law": "small-angle", "gains": {"preset": "paper-swapped"}})
+    )
+    return ReproductionPreset("paper-simulation-stable", base.description, False, base, dict(_FF_VARIANTS), "Figures 2 and 3")
+
+
+def _paper_experiment() -> ReproductionPreset:
+    base = Scenario.model_validate(
+        dict(_PAPER_SIM, name="paper-experiment", faithful=True,
+             description="Sec. 5.3 as printed: circle radius 2 m ramping to 1.3 m/s, PD baseline kp = 1.5, kd = 0.1 vs the proposed law (33) with Table 2 gains, observer (38), Euler update at 50 Hz.",
+             reference={"kind": "ramped_circle", "radius": 2.0, "v_max": 1.3, "accel": 0.1},
+             sim={"duration": 60.0, "dt_physics": 0.001, "control_period": 0.02, "settle_time": 20.0})
+    )
+    variants = {
+        "with-feedforward": {"feedforward.mode": "observer-saturated"},
+        "without-feedforward": {"controller.law": "cascaded", "feedforward.mode": "none", "controller.cascaded.kp": 1.5, "controller.cascaded.kd": 0.1},
+    }
+    return ReproductionPreset("paper-experiment", base.description, True, base, variants, "Figures 5, 6 and 7")
+
+
+def _paper_experiment_stable() -> ReproductionPreset:
+    base = Scenario.model_validate(
+        dict(_PAPER_SIM, name="paper-experiment-stable", faithful=False,
+             description="Ours: sec. 5.3 with Table 2's k1 and k4 swapped (Hurwitz); the PD baseline as printed.",
+             reference={"kind": "ramped_circle", "radius": 2.0, "v_max": 1.3, "accel": 0.1},
+             controller={"law": "small-angle", "gains": {"preset": "paper-swapped"}},
+             sim={"duration": 60.0, "dt_physics": 0.001, "control_period": 0.02, "settle_time": 20.0})
+    )
+    variants = {
+        "with-feedforward": {"feedforward.mode": "observer-saturated"},
+        "without-feedforward": {"controller.law": "cascaded", "feedforward.mode": "none"},
+        "small-angle-no-ff": {"feedforward.mode": "none"},
+    }
+    return ReproductionPreset("paper-experiment-stable", base.description, False, base, variants, "Figures 5, 6 and 7")
+
+
+def _aggressive() -> ReproductionPreset:
+    base = Scenario.model_validate(
+        dict(_PAPER_SIM, name="aggressive", faithful=False,
+             description="Ours: Assumption 1's aggressive regime: a 2 m circle at 1.5 rad/s (3 m/s, 4.5 m/s^2, about 25 deg of tilt), exact law (14)-(15) vs small-angle law (16)-(18), ideal vs estimated feedforward.",
+             team=dict(_PAPER_TEAM, vehicle={"preset": "ardrone2", "unlimited": True}, initial={"mode": "formation"}),
+             reference={"kind": "circle", "radius": 2.0, "omega": 1.5},
+             controller={"law": "exact", "gains": {"preset": "bandwidth", "bandwidth": 2.0}},
+             observer={"gains": "bandwidth", "bandwidth": 8.0, "measured": "position-velocity", "discretization": "zoh", "init": "measurement"},
+             feedforward={"mode": "ideal", "bounds": (float("inf"),) * 4, "t_convergence": 0.0},
+             sim={"duration": 20.0, "dt_physics": 0.001, "control_period": 0.02, "settle_time": 8.0})
+    )
+    variants = {
+        "exact-ideal": {"controller.law": "exact", "feedforward.mode": "ideal"},
+        "exact-observer": {"controller.law": "exact", "feedforward.mode": "observer"},
+        "small-angle-ideal": {"controller.law": "small-angle", "feedforward.mode": "ideal"},
+        "small-angle-observer": {"controller.law": "small-angle", "feedforward.mode": "observer"},
+    }
+    return ReproductionPreset("aggressive", base.description, False, base, variants, "")
+
+
+def _hover_circle() -> ReproductionPreset:
+    base = Scenario.model_validate(
+        dict(_PAPER_SIM, name="hover-circle", faithful=False,
+             description="Core demo: the cascaded PD baseline flies a 4-agent ring from hover onto a 1.5 m circle at 0.2 rad/s.",
+             team=dict(_PAPER_TEAM, initial={"mode": "formation"}),
+             reference={"kind": "circle", "radius": 1.5, "omega": 0.2},
+             controller={"law": "cascaded", "cascaded": {"kp": 2.0, "kd": 2.5}},
+             feedforward={"mode": "none"},
+             sim={"duration": 30.0, "dt_physics": 0.001, "control_period": 0.02, "settle_time": 10.0})
+    )
+    return ReproductionPreset("hover-circle", base.description, False, base, {"cascaded": {}}, "")
+
+
+_BUILDERS = {
+    "paper-simulation": _paper_simulation,
+    "paper-simulation-stable": _paper_simulation_stable,
+    "paper-experiment": _paper_experiment,
+    "paper-experiment-stable": _paper_experiment_stable,
+    "aggressive": _aggressive,
+    "hover-circle": _hover_circle,
+}
+
+
+def reproduction_presets() -> dict[str, ReproductionPreset]:
+    """All reproduction presets by name."""
+    return {k: f() for k, f in _BUILDERS.items()}
+
+
+def get_reproduction(name: str) -> ReproductionPreset:
+    if name not in _BUILDERS:
+        raise ScenarioError(f"no reproduction preset {name!r}; `flatform reproduce --list` shows {sorted(_BUILDERS)}")
+    return _BUILDERS[name]()
+
+
+def scenario_presets() -> dict[str, Scenario]:
+    """Every variant of every reproduction preset as a named scenario ``preset/variant``,
+    plus the base scenarios under their preset names."""
+    out: dict[str, Scenario] = {}
+    for name, rp in reproduction_presets().items():
+        out[name] = rp.base
+        for v in rp.variants:
+            out[f"{name}/{v}"] = rp.scenario(v)
+    return out
+
+
+def get_scenario(name: str) -> Scenario:
+    if "/" in name:
+        pre, var = name.split("/", 1)
+        return get_reproduction(pre).scenario(var)
+    return get_reproduction(name).base

@@ -1,0 +1,300 @@
+"""Results of a run: an xarray Dataset with metrics, saved atomically as NetCDF.
+
+Dimensions: ``time`` (s), ``agent`` (0-based ids), ``run`` (batches only), ``state``
+(the 12 names of :data:`flatform.vehicle.STATE_NAMES`), ``input``, ``axis`` (X, Y, Z),
+``order`` (derivative order), ``ref`` (X, Y, Z, psi).
+
+Variables: ``states``, ``inputs``, ``guidance`` (eq. 30), ``feedforward`` (orders 1..4 used by
+the law), ``estimate`` (observer estimate, orders 0..4), ``reference`` (r(t) and its
+derivatives 0..5), ``desired`` (r + d_i0), ``formation_error`` (eq. 28, X_i - r - d_i0).
+
+Attributes: ``scenario`` (JSON), ``flatform_version``, ``seed``, ``exit_status``,
+``exit_reason``, ``backend``, ``wall_time_s``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from .vehicle import INPUT_NAMES, STATE_NAMES
+
+__all__ = ["Result", "make_result", "compute_metrics", "atomic_write_text", "atomic_write_bytes"]
+
+
+def _version() -> str:
+    from . import __version__
+
+    return __version__
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder, then rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def make_result(sim: Any, times: np.ndarray, X: np.ndarray, U: np.ndarray, GP: np.ndarray, FF: np.ndarray | None, Z: np.ndarray | None, status: Any, reason: str, wall: float) -> "Result":
+    """Assemble a Result from the simulator's record arrays (n_rec, N = runs * n, ...)."""
+    R, n = sim.n_runs, sim.n_agents
+    nt = times.shape[0]
+
+    def split(a: np.ndarray) -> np.ndarray:  # (nt, R*n, ...) -> (R, nt, n, ...)
+        return np.moveaxis(a.reshape((nt, R, n) + a.shape[2:]), 1, 0)
+
+    ref = np.stack([b.reference.evaluate(times, order=5) for b in sim.built])  # (R, nt, 6, 4)
+    offsets = np.stack([b.offsets for b in sim.built])  # (R, n, 3)
+    desired = ref[:, :, None, 0, :3] + offsets[:, None, :, :]
+    Xr = split(X)
+    data_vars: dict[str, Any] = {
+        "states": (("run", "time", "agent", "state"), Xr),
+        "inputs": (("run", "time", "agent", "input"), split(U)),
+        "guidance": (("run", "time", "agent", "axis"), split(GP)),
+        "reference": (("run", "time", "order", "ref"), ref),
+        "desired": (("run", "time", "agent", "axis"), desired),
+        "formation_error": (("run", "time", "agent", "axis"), Xr[..., 0:3] - desired),
+        "offsets": (("run", "agent", "axis"), offsets),
+    }
+    if FF is not None:
+        data_vars["feedforward"] = (("run", "time", "agent", "ff_order", "axis"), split(FF))
+    if Z is not None:
+        data_vars["estimate"] = (("run", "time", "agent", "axis", "est_order"), split(Z))
+    coords = {
+        "run": np.arange(R),
+        "time": times,
+        "agent": np.arange(n),
+        "state": list(STATE_NAMES),
+        "input": list(INPUT_NAMES),
+        "axis": ["X", "Y", "Z"],
+        "order": np.arange(6),
+        "ff_order": np.arange(1, 5),
+        "est_order": np.arange(5),
+        "ref": ["X", "Y", "Z", "psi"],
+    }
+    s0 = sim.scenarios[0]
+    attrs = {
+        "scenario": json.dumps(s0.model_dump(mode="json")),
+        "scenarios": json.dumps([s.model_dump(mode="json") for s in sim.scenarios]) if R > 1 else "",
+        "flatform_version": _version(),
+        "seed": int(s0.sim.seed),
+        "exit_status": status.value,
+        "exit_reason": reason,
+        "backend": sim.backend,
+        "wall_time_s": float(wall),
+        "edges": json.dumps([list(e) for e in sim.built[0].topology.edges]),
+        "leaders": json.dumps(list(sim.built[0].topology.leaders)),
+        "dt_physics": float(sim.dt),
+        "control_period": float(sim.dt_ctrl),
+        "thrust_max": json.dumps([None if v.thrust_max is None else v.thrust_max for v in sim.built[0].vehicles]),
+        "thrust_min": json.dumps([v.thrust_min for v in sim.built[0].vehicles]),
+        "torque_max": json.dumps([None if v.torque_max is None else list(v.torque_max) for v in sim.built[0].vehicles]),
+    }
+    ds = xr.Dataset(data_vars, coords=coords, attrs=attrs)
+    if R == 1:
+        ds = ds.isel(run=0, drop=True)
+    return Result(ds)
+
+
+class Result:
+    """One run's (or one batch's) data and metrics.
+
+    Attributes
+    ----------
+    dataset : xarray.Dataset
+        See the module docstring for its variables.
+    """
+
+    def __init__(self, dataset: xr.Dataset) -> None:
+        self.dataset = dataset
+
+    # -- accessors -------------------------------------------------------------------
+    @property
+    def status(self) -> str:
+        return str(self.dataset.attrs["exit_status"])
+
+    @property
+    def reason(self) -> str:
+        return str(self.dataset.attrs.get("exit_reason", ""))
+
+    @property
+    def completed(self) -> bool:
+        return self.status == "completed"
+
+    @property
+    def time(self) -> np.ndarray:
+        return self.dataset["time"].values
+
+    @property
+    def scenario(self):
+        from .scenario import Scenario
+
+        return Scenario.model_validate(json.loads(self.dataset.attrs["scenario"]))
+
+    @property
+    def is_batch(self) -> bool:
+        return "run" in self.dataset.dims
+
+    def run(self, k: int) -> "Result":
+        """Run k of a batch as a single-run Result."""
+        if not self.is_batch:
+            raise IndexError("not a batch result")
+        ds = self.dataset.isel(run=k, drop=True)
+        if self.dataset.attrs.get("scenarios"):
+            ds.attrs["scenario"] = json.dumps(json.loads(self.dataset.attrs["scenarios"])[k])
+        return Result(ds)
+
+    def edges(self) -> list[tuple[int, int]]:
+        return [tuple(e) for e in json.loads(self.dataset.attrs["edges"])]
+
+    # -- persistence -----------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write NetCDF (h5netcdf) to a temporary name in the same folder, then rename."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        try:
+            self.dataset.to_netcdf(tmp, engine="h5netcdf")
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "Result":
+        with xr.open_dataset(path, engine="h5netcdf") as ds:
+            return cls(ds.load())
+
+    # -- metrics ---------------------------------------------------------------------
+    def metrics(self, settle_time: float | None = None) -> dict[str, Any]:
+        """Formation metrics (eq. 28), see :func:`compute_metrics`."""
+        if self.is_batch:
+            return {"runs": [self.run(k).metrics(settle_time) for k in range(self.dataset.sizes["run"])]}
+        return compute_metrics(self.dataset, settle_time)
+
+
+def _rms(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(np.sqrt(np.mean(a**2))) if a.size else math.nan
+
+
+def _max(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(np.max(np.abs(a))) if a.size else math.nan
+
+
+def compute_metrics(ds: xr.Dataset, settle_time: float | None = None) -> dict[str, Any]:
+    """Metrics of one run.
+
+    - ``formation_error_*``: planar norm ||(X_i - r_X - d_i0^X, Y_i - r_Y - d_i0^Y)|| of
+      eq. (28), m: RMS and max over all agents and times, and after ``settle_time``, plus
+      per agent;
+    - ``inter_distance_error_*``: | ||X_i - X_j|| - ||d_ij|| | per edge (3D), m;
+    - ``altitude_error_*``: Z_i - r_Z - d_i0^Z, m;
+    - ``lag_s``: per agent, the time shift tau in [0, 10] s minimizing the mean squared
+      distance between X_i(t) and the desired r(t - tau) + d_i0 after settling;
+    - ``max_tilt_deg``; ``saturation_fraction`` (samples with any input at a limit);
+    - ``exit_status``, ``exit_reason``, ``t_end_s``.
+    """
+    from .reference import reference_from_dict
+
+    sc = json.loads(ds.attrs["scenario"])
+    if settle_time is None:
+        settle_time = float(sc["sim"].get("settle_time", 20.0))
+    t = ds["time"].values
+    X = ds["states"].values  # (nt, n, 12)
+    fe = ds["formation_error"].values  # (nt, n, 3)
+    valid = np.all(np.isfinite(X), axis=(1, 2))
+    after = (t >= settle_time) & valid
+    if not np.any(after):
+        after = valid
+    e_xy = np.linalg.norm(fe[..., :2], axis=-1)  # (nt, n)
+    n = X.shape[1]
+    out: dict[str, Any] = {
+        "exit_status": ds.attrs["exit_status"],
+        "exit_reason": ds.attrs.get("exit_reason", ""),
+        "t_end_s": float(t[-1]),
+        "settle_time_s": float(settle_time),
+        "formation_error_rms_m": _rms(e_xy[valid]),
+        "formation_error_max_m": _max(e_xy[valid]),
+        "formation_error_rms_after_settle_m": _rms(e_xy[after]),
+        "formation_error_max_after_settle_m": _max(e_xy[after]),
+        "per_agent": {},
+    }
+    alt = fe[..., 2]
+    out["altitude_error_rms_m"] = _rms(alt[after])
+    out["altitude_error_max_m"] = _max(alt[after])
+    tilt = np.degrees(np.arccos(np.clip(np.cos(X[..., 6]) * np.cos(X[..., 7]), -1, 1)))
+    out["max_tilt_deg"] = _max(tilt[valid])
+    # inter-distances
+    edges = [tuple(e) for e in json.loads(ds.attrs["edges"])]
+    off = ds["offsets"].values
+    per_edge = {}
+    all_e = []
+    for i, j in edges:
+        dist = np.linalg.norm(X[:, i, 0:3] - X[:, j, 0:3], axis=-1)
+        want = np.linalg.norm(off[i] - off[j])
+        err = np.abs(dist - want)
+        all_e.append(err[after])
+        per_edge[f"{i}-{j}"] = {"desired_m": float(want), "rms_m": _rms(err[after]), "max_m": _max(err[after])}
+    if all_e:
+        cat = np.concatenate(all_e)
+        out["inter_distance_error_rms_m"] = _rms(cat)
+        out["inter_distance_error_max_m"] = _max(cat)
+    out["inter_distance"] = per_edge
+    # lag
+    ref = reference_from_dict(sc["reference"])
+    lags = []
+    ta = t[after]
+    taus = np.arange(0.0, 10.0 + 1e-9, 0.02)
+    if ta.size > 10:
+        shifted = ref.evaluate((ta[None, :] - taus[:, None]), order=0)[..., 0, :3]  # (ntau, nt, 3)
+        for i in range(n):
+            pos = X[after, i, 0:2]
+            d = np.mean(np.sum((pos[None] - (shifted[..., :2] + off[i, :2])) ** 2, axis=-1), axis=-1)
+            lags.append(float(taus[int(np.argmin(d))]))
+    out["lag_s"] = float(np.mean(lags)) if lags else math.nan
+    # saturation
+    U = ds["inputs"].values
+    tmax = json.loads(ds.attrs.get("thrust_max", "[]"))
+    qmax = json.loads(ds.attrs.get("torque_max", "[]"))
+    sat = np.zeros(U.shape[:2], dtype=bool)
+    for i in range(n):
+        if tmax and tmax[i] is not None:
+            sat[:, i] |= U[:, i, 0] >= tmax[i] * (1 - 1e-9)
+        if qmax and qmax[i] is not None:
+            sat[:, i] |= np.any(np.abs(U[:, i, 1:]) >= np.asarray(qmax[i]) * (1 - 1e-9), axis=-1)
+    out["saturation_fraction"] = float(np.mean(sat[valid])) if np.any(valid) else math.nan
+    for i in range(n):
+        out["per_agent"][str(i)] = {
+            "formation_error_rms_m": _rms(e_xy[valid, i]),
+            "formation_error_max_m": _max(e_xy[valid, i]),
+            "formation_error_rms_after_settle_m": _rms(e_xy[after, i]),
+            "formation_error_max_after_settle_m": _max(e_xy[after, i]),
+            "altitude_error_rms_m": _rms(alt[after, i]),
+            "max_tilt_deg": _max(tilt[valid, i]),
+            "lag_s": lags[i] if lags else math.nan,
+        }
+    return out

@@ -1,0 +1,492 @@
+"""The simulator: fixed-step RK4 physics, controllers at their own period, zero-order hold.
+
+Two backends run the same equations:
+
+``numba``  the compiled hot loop of :mod:`flatform.sim._kernels` (default; batched over
+           agents and runs; ``parallel`` uses both cores for large teams);
+``numpy``  a plain-numpy reference built from the public modules (vehicle, formation,
+           observer, control). Slow, but independent of the compiled code, and the place
+           where a user-written :class:`~flatform.control.base.Controller` runs.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import sys
+import time as _time
+import warnings
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .. import observer as obs
+from ..control.base import Controller, Guidance
+from ..control.baselines import CascadedController
+from ..control.flatness import FlatnessController
+from ..errors import ParameterError, ScenarioError
+from ..formation import guidance as guidance_fn
+from ..scenario import BuiltScenario, Scenario
+from ..vehicle import QuadrotorParams, quadrotor_dynamics, rotation_matrix
+from . import _kernels as K
+
+__all__ = ["ExitStatus", "Simulator", "simulate", "simulate_batch", "observer_gain", "true_position_derivatives"]
+
+
+class ExitStatus(str, enum.Enum):
+    """Why a run ended."""
+
+    COMPLETED = "completed"
+    DIVERGED = "diverged"  # non-finite state or tilt beyond sim.tilt_limit_deg
+    INTERRUPTED = "interrupted"  # KeyboardInterrupt: the data so far is kept
+
+
+#: teams at least this large use the parallel kernel when sim.parallel = "auto"
+PARALLEL_MIN_AGENTS = 256
+_LAWS = {"exact": K.LAW_EXACT, "small-angle": K.LAW_SMALL, "cascaded": K.LAW_CASCADED}
+_FF = {"none": K.FF_NONE, "observer": K.FF_OBSERVER, "observer-saturated": K.FF_SATURATED, "ideal": K.FF_IDEAL}
+
+
+def observer_gain(sc: Scenario) -> np.ndarray:
+    """Observer gain L (5, m) of a scenario's ``observer`` section."""
+    o = sc.observer
+    try:
+        if o.gains == "paper":
+            if o.measured != "position-velocity":
+                raise ParameterError(
+                    "observer.gains = 'paper' is eq. (38), designed for measured = 'position-velocity'; "
+                    "set observer.measured = 'position-velocity' or design gains with 'bandwidth'"
+                )
+            return obs.paper_gains()
+        if o.gains == "bandwidth":
+            if o.bandwidth is None:
+                raise ParameterError("observer.gains = 'bandwidth' needs observer.bandwidth (rad/s)")
+            return obs.gains_from_bandwidth(o.bandwidth, o.measured)
+        if o.gains == "poles":
+            if o.poles is None:
+                raise ParameterError("observer.gains = 'poles' needs observer.poles = [[re, im], ...] (5 poles)")
+            return obs.gains_from_poles([complex(a, b) for a, b in o.poles], o.measured)
+        if o.L is None:
+            raise ParameterError("observer.gains = 'explicit' needs observer.L (5 rows)")
+        return np.asarray(o.L, dtype=float)
+    except ParameterError as exc:
+        raise ScenarioError(f"observer: {exc}") from None
+
+
+def _check_consistency(sc: Scenario) -> None:
+    if sc.observer.measured == "position-velocity" and not sc.sensors.neighbor_velocity:
+        if sc.feedforward.mode in ("observer", "observer-saturated"):
+            raise ScenarioError(
+                "observer.measured = 'position-velocity' needs the guidance velocity, so "
+                "sensors.neighbor_velocity must be true (or set observer.measured = 'position')"
+            )
+
+
+def _param_row(sc: Scenario, v: QuadrotorParams, is_leader: bool, offset: np.ndarray, ref_index: int) -> np.ndarray:
+    P = np.zeros(K.NP)
+    P[K.P_M], P[K.P_G] = v.mass, v.gravity
+    P[K.P_IXX:K.P_IZZ + 1] = v.inertia
+    P[K.P_FMAX] = math.inf if v.thrust_max is None else v.thrust_max
+    P[K.P_FMIN] = v.thrust_min
+    P[K.P_TQX:K.P_TQZ + 1] = math.inf if v.torque_max is None else v.torque_max
+    c = sc.controller
+    P[K.P_LAW] = _LAWS[c.law]
+    g = c.gains.build()
+    P[K.P_KX:K.P_KX + 4] = g.kx
+    P[K.P_KY:K.P_KY + 4] = g.ky
+    cg = c.cascaded.build()
+    if c.law == "cascaded":
+        P[K.P_KZ1], P[K.P_KZ2] = cg.kz
+    else:
+        P[K.P_KZ1], P[K.P_KZ2] = g.kz
+    P[K.P_KPSI1], P[K.P_KPSI2] = g.kpsi
+    P[K.P_KP], P[K.P_KD] = cg.kp, cg.kd
+    P[K.P_KPATT:K.P_KPATT + 3] = cg.kp_att
+    P[K.P_KDATT:K.P_KDATT + 3] = cg.kd_att
+    P[K.P_MAXTILT] = math.radians(cg.max_tilt_deg)
+    P[K.P_CASCFF] = 1.0 if c.cascaded.use_feedforward else 0.0
+    P[K.P_FF] = _FF[sc.feedforward.mode]
+    P[K.P_B:K.P_B + 4] = sc.feedforward.bounds
+    P[K.P_TCONV] = sc.feedforward.t_convergence
+    P[K.P_LEADER] = 1.0 if is_leader else 0.0
+    P[K.P_OFF:K.P_OFF + 3] = offset
+    P[K.P_YAWSP] = sc.team.initial.yaw
+    P[K.P_MEASVEL] = 1.0 if sc.sensors.neighbor_velocity else 0.0
+    P[K.P_REF] = ref_index
+    P[K.P_OBSINIT] = 1.0 if sc.observer.init == "measurement" else 0.0
+    return P
+
+
+def _noise_std(sc: Scenario) -> np.ndarray:
+    s = sc.sensors
+    return np.repeat([s.position_noise_std, s.velocity_noise_std, s.angle_noise_std, s.rate_noise_std], 3)
+
+
+def true_position_derivatives(x: np.ndarray, u: np.ndarray, params: Sequence[QuadrotorParams]) -> np.ndarray:
+    """Derivatives 0..4 of each agent's position under its held input (numpy).
+
+    acc = F/m R e3 - g e3, jerk = F/m R (Omega x e3), snap = F/m R (Omega x (Omega x e3)
+    + Omega_dot x e3); Omega_dot from eq. (3). Shape (n, 5, 3). The ``ideal`` oracle.
+    """
+    n = x.shape[0]
+    m = np.array([p.mass for p in params])
+    g = np.array([p.gravity for p in params])
+    J = np.array([p.inertia for p in params])
+    R = rotation_matrix(x[:, 6:9])
+    from ..vehicle import body_rates
+
+    om = body_rates(x)
+    omd = (u[:, 1:4] - np.cross(om, om * J)) / J
+    e3 = np.array([0.0, 0.0, 1.0])
+    w1 = np.cross(om, e3)
+    w2 = np.cross(om, w1) + np.cross(omd, e3)
+    f = (u[:, 0] / m)[:, None]
+    out = np.empty((n, 5, 3))
+    out[:, 0] = x[:, 0:3]
+    out[:, 1] = x[:, 3:6]
+    out[:, 2] = f * R[:, :, 2]
+    out[:, 2, 2] -= g
+    out[:, 3] = f * np.einsum("nij,nj->ni", R, w1)
+    out[:, 4] = f * np.einsum("nij,nj->ni", R, w2)
+    return out
+
+
+class Simulator:
+    """Runs one scenario (or a batch of them as one disjoint team).
+
+    Parameters
+    ----------
+    scenarios : Scenario or sequence of Scenario
+        A batch must share n_agents, timing and recording (they become the ``run`` axis).
+    backend : {"numba", "numpy"}, optional
+        Overrides ``sim.backend``.
+    controller : Controller, optional
+        A user controller (numpy backend only) replacing the scenario's law.
+    progress : bool or None
+        Show a progress bar on a terminal (None: only when stderr is a TTY).
+    """
+
+    def __init__(self, scenarios: Scenario | Sequence[Scenario], backend: str | None = None, controller: Controller | None = None, progress: bool | None = False) -> None:
+        scs = [scenarios] if isinstance(scenarios, Scenario) else list(scenarios)
+        if not scs:
+            raise ParameterError("simulate_batch needs at least one scenario")
+        s0 = scs[0]
+        for k, s in enumerate(scs[1:], 1):
+            if s.team.n_agents != s0.team.n_agents or s.sim.control_period != s0.sim.control_period or s.sim.dt_physics != s0.sim.dt_physics or s.sim.duration != s0.sim.duration or s.sim.record_every != s0.sim.record_every:
+                raise ParameterError(
+                    f"scenarios[{k}] differs from scenarios[0] in team size or sim timing; a batch "
+                    "shares n_agents, duration, dt_physics, control_period and record_every"
+                )
+        for s in scs:
+            _check_consistency(s)
+        self.scenarios = scs
+        self.built: list[BuiltScenario] = [s.build() for s in scs]
+        self.backend = backend or s0.sim.backend
+        if self.backend not in ("numba", "numpy"):
+            raise ParameterError(f"backend = {self.backend!r} is unknown; use 'numba' or 'numpy'")
+        if controller is not None and self.backend != "numpy":
+            raise ParameterError("a user controller runs on the numpy backend; pass backend='numpy'")
+        if self.backend == "numpy" and len(scs) > 1:
+            raise ParameterError("the numpy backend runs one scenario at a time; use backend='numba' for batches")
+        self.user_controller = controller
+        self.progress = progress
+        sim = s0.sim
+        self.n_sub = sim.n_sub
+        self.dt = sim.control_period / self.n_sub
+        self.dt_ctrl = sim.control_period
+        self.n_steps = sim.n_steps
+        self.n_agents = s0.team.n_agents
+        self.n_runs = len(scs)
+        # predicted-stability warning (analysis module), never an error
+        self.analysis_warnings: list[str] = []
+
+    # ---------------------------------------------------------------------------------
+    def _reference_samples(self) -> np.ndarray:
+        t = np.arange(self.n_steps + 1) * self.dt_ctrl
+        return np.stack([b.reference.evaluate(t, order=5) for b in self.built])  # (runs, k, 6, 4)
+
+    def run(self) -> "Any":
+        if self.backend == "numba":
+            return self._run_numba()
+        return self._run_numpy()
+
+    # ---------------------------------------------------------------------------------
+    def _run_numba(self):
+        from ..results import make_result
+
+        n, R = self.n_agents, self.n_runs
+        N = n * R
+        P = np.zeros((N, K.NP))
+        AD = np.zeros((N, 5, 5))
+        BD = np.zeros((N, 5, 2))
+        X = np.zeros((N, 12))
+        indptr = [0]
+        indices: list[int] = []
+        for r, b in enumerate(self.built):
+            sc = b.scenario
+            L = observer_gain(sc)
+            Ad, Bd = obs.discretize(L, sc.observer.measured, sc.sim.control_period, sc.observer.discretization)
+            ip, ix = b.topology.csr()
+            base = r * n
+            for i in range(n):
+                P[base + i] = _param_row(sc, b.vehicles[i], bool(b.topology.is_leader[i]), b.offsets[i], r)
+                AD[base + i] = Ad
+                BD[base + i, :, : Bd.shape[1]] = Bd
+                X[base + i] = b.x0[i]
+            indices.extend((ix + base).tolist())
+            indptr.extend((ip[1:] + len(indices) - len(ix)).tolist())
+        indptr_a = np.asarray(indptr, dtype=np.int64)
+        indices_a = np.asarray(indices, dtype=np.int64)
+        REF = self._reference_samples()
+        U = np.zeros((N, 4))
+        U[:, 0] = P[:, K.P_M] * P[:, K.P_G]
+        Z = np.zeros((N, 3, 5))
+        need_der = np.any(P[:, K.P_FF] == K.FF_IDEAL)
+        DER = np.zeros((N if need_der else 0, 5, 3))
+        s0 = self.scenarios[0].sim
+        rec_every = s0.record_every
+        n_rec_total = (self.n_steps - 1) // rec_every + 1 + 1  # + final state
+        rec_est = s0.record_estimates
+        REC_X = np.full((n_rec_total, N, 12), np.nan)
+        REC_U = np.full((n_rec_total, N, 4), np.nan)
+        REC_GP = np.full((n_rec_total, N, 3), np.nan)
+        REC_FF = np.full((n_rec_total if rec_est else 1, N, 4, 3), np.nan)
+        REC_Z = np.full((n_rec_total if rec_est else 1, N, 3, 5), np.nan)
+        FAIL = np.zeros(N, dtype=np.int64)
+        std = np.stack([_noise_std(b.scenario) for b in self.built])  # (R, 12)
+        noisy = bool(np.any(std > 0))
+        rngs = [np.random.default_rng([b.scenario.sim.seed, 2]) for b in self.built]
+        tilt_cos = math.cos(math.radians(s0.tilt_limit_deg))
+        par = s0.parallel == "on" or (s0.parallel == "auto" and N >= PARALLEL_MIN_AGENTS)
+        kernel = K.advance_parallel if par else K.advance_serial
+        chunk = max(1, min(self.n_steps, int(2e6 // max(N, 1)) if noisy else 250))
+        chunk = max(1, min(chunk, 250))
+        k = 0
+        written = 0
+        status = ExitStatus.COMPLETED
+        reason = ""
+        bar = _Progress(self.n_steps, self.progress)
+        t_wall = _time.perf_counter()
+        try:
+            while k < self.n_steps:
+                m = min(chunk, self.n_steps - k)
+                if noisy:
+                    NOISE = np.concatenate([rngs[r].standard_normal((m, n, 12)) * std[r] for r in range(R)], axis=1)
+                else:
+                    NOISE = np.zeros((0, N, 12))
+                code, done, nrec = kernel(
+                    k, m, self.n_sub, self.dt, self.dt_ctrl, X, U, Z, DER, P, indptr_a, indices_a, AD, BD, REF,
+                    NOISE, rec_every, 0, REC_X[written:], REC_U[written:], REC_GP[written:],
+                    REC_FF[written:] if rec_est else REC_FF, REC_Z[written:] if rec_est else REC_Z, rec_est, tilt_cos, FAIL,
+                )
+                written += nrec
+                k += done
+                bar.update(k)
+                if code != K.STATUS_RUNNING:
+                    status = ExitStatus.DIVERGED
+                    bad = np.flatnonzero(FAIL)
+                    why = "non-finite state" if code == K.STATUS_DIVERGED_NONFINITE else f"tilt beyond {s0.tilt_limit_deg} deg"
+                    reason = f"{why} at t = {k * self.dt_ctrl:.3f} s (agents {[(int(b) % n) for b in bad[:8]]} of run(s) {sorted(set(int(b) // n for b in bad))})"
+                    break
+        except KeyboardInterrupt:
+            status = ExitStatus.INTERRUPTED
+            reason = f"interrupted at t = {k * self.dt_ctrl:.3f} s"
+        finally:
+            bar.close()
+        wall = _time.perf_counter() - t_wall
+        # final state sample (its input row is the last applied input)
+        REC_X[written] = X
+        REC_U[written] = U
+        REC_GP[written] = REC_GP[written - 1] if written else np.nan
+        written += 1
+        times = np.concatenate([np.arange(written - 1) * rec_every * self.dt_ctrl, [k * self.dt_ctrl]])
+        if written >= 2 and times[-1] == times[-2]:
+            times = times[:-1]
+            written -= 1
+        ff = REC_FF[:written] if rec_est else None
+        z = REC_Z[:written] if rec_est else None
+        return make_result(
+            self, times, REC_X[:written], REC_U[:written], REC_GP[:written], ff, z, status, reason, wall,
+        )
+
+    # ---------------------------------------------------------------------------------
+    def _run_numpy(self):
+        from ..results import make_result
+
+        b = self.built[0]
+        sc = b.scenario
+        n = self.n_agents
+        params = list(b.vehicles)
+        mass = np.array([p.mass for p in params])
+        grav = np.array([p.gravity for p in params])
+        fmax = np.array([math.inf if p.thrust_max is None else p.thrust_max for p in params])
+        fmin = np.array([p.thrust_min for p in params])
+        tqmax = np.array([[math.inf] * 3 if p.torque_max is None else list(p.torque_max) for p in params])
+        c = sc.controller
+        if self.user_controller is not None:
+            ctrl: Controller = self.user_controller
+        elif c.law == "cascaded":
+            ctrl = CascadedController(params, c.cascaded.build(), use_feedforward=c.cascaded.use_feedforward)
+        else:
+            ctrl = FlatnessController(params, c.gains.build(), law=c.law)
+        ctrl.reset()
+        mode = sc.feedforward.mode
+        measured = sc.observer.measured
+        L = observer_gain(sc)
+        est = obs.ExtendedObserver(L, measured, self.dt_ctrl, sc.observer.discretization, batch_shape=(n, 3))
+        est.reset()
+        meas_vel = sc.sensors.neighbor_velocity
+        REF = self._reference_samples()[0]  # (k, 6, 4)
+        leader = b.topology.is_leader.astype(float)
+        nnb = np.array([len(b.topology.neighbors(i)) for i in range(n)], dtype=float)
+        denom = nnb + leader
+        A = b.topology.adjacency_matrix()
+        x = b.x0.copy()
+        u = np.zeros((n, 4))
+        u[:, 0] = mass * grav
+        std = _noise_std(sc)
+        rng = np.random.default_rng([sc.sim.seed, 2])
+        noisy = bool(np.any(std > 0))
+        rec_every = sc.sim.record_every
+        tilt_cos = math.cos(math.radians(sc.sim.tilt_limit_deg))
+        recs: dict[str, list[np.ndarray]] = {"x": [], "u": [], "gp": [], "ff": [], "z": []}
+        times: list[float] = []
+        status, reason = ExitStatus.COMPLETED, ""
+        bar = _Progress(self.n_steps, self.progress)
+        t_wall = _time.perf_counter()
+        k = 0
+        try:
+            for k in range(self.n_steps):
+                t = k * self.dt_ctrl
+                meas = x + (rng.standard_normal((1, n, 12))[0] * std if noisy else 0.0)
+                rk = REF[k]
+                if meas_vel:
+                    gp, gv = guidance_fn(meas[:, 0:3], b.topology, b.offsets, rk[0, :3], meas[:, 3:6], rk[1, :3])
+                else:
+                    gp = guidance_fn(meas[:, 0:3], b.topology, b.offsets, rk[0, :3])
+                    gv = np.zeros_like(gp)
+                yaw = np.where(leader[:, None] > 0, rk[None, 0:3, 3], np.array([[sc.team.initial.yaw, 0.0, 0.0]]))
+                ff = np.zeros((n, 4, 3))
+                zrec = np.full((n, 3, 5), np.nan)
+                if mode in ("observer", "observer-saturated"):
+                    if k == 0 and sc.observer.init == "measurement":
+                        z0 = np.zeros((n, 3, 5))
+                        z0[:, :, 0] = gp
+                        z0[:, :, 1] = gv if meas_vel else 0.0
+                        est.reset(z0)
+                    zhat = est.estimate.copy()  # (n, 3, 5): estimate used at step k
+                    zrec = zhat
+                    ff = np.transpose(zhat[:, :, 1:], (0, 2, 1)).copy()
+                    if mode == "observer-saturated":
+                        bnd = obs.bound_schedule(t, sc.feedforward.bounds, sc.feedforward.t_convergence)  # (4,)
+                        ff = obs.saturate(ff, np.asarray(bnd)[:, None])  # eq. (33)
+                    y = np.stack([gp, gv], -1)[..., : L.shape[1]]
+                    est.update(y)
+                elif mode == "ideal":
+                    der = true_position_derivatives(x, u, params)  # oracle
+                    ff = ((A @ der.reshape(n, -1)).reshape(n, 5, 3)[:, 1:] + leader[:, None, None] * rk[None, 1:5, :3]) / denom[:, None, None]
+                u = np.asarray(ctrl.update(t, meas, Guidance(gp, ff, yaw)), dtype=float).copy()
+                u[:, 0] = np.clip(u[:, 0], fmin, fmax)
+                u[:, 1:] = np.clip(u[:, 1:], -tqmax, tqmax)
+                if k % rec_every == 0:
+                    times.append(t)
+                    recs["x"].append(x.copy())
+                    recs["u"].append(u.copy())
+                    recs["gp"].append(gp.copy())
+                    recs["ff"].append(ff.copy())
+                    recs["z"].append(zrec.copy())
+                for _ in range(self.n_sub):
+                    x = _rk4(x, u, params[0] if len(set(params)) == 1 else params, self.dt)
+                if not np.all(np.isfinite(x)):
+                    status, reason = ExitStatus.DIVERGED, f"non-finite state at t = {(k + 1) * self.dt_ctrl:.3f} s"
+                    break
+                if np.any(np.cos(x[:, 6]) * np.cos(x[:, 7]) < tilt_cos):
+                    status, reason = ExitStatus.DIVERGED, f"tilt beyond {sc.sim.tilt_limit_deg} deg at t = {(k + 1) * self.dt_ctrl:.3f} s"
+                    break
+                bar.update(k + 1)
+        except KeyboardInterrupt:
+            status, reason = ExitStatus.INTERRUPTED, f"interrupted at t = {k * self.dt_ctrl:.3f} s"
+        finally:
+            bar.close()
+        wall = _time.perf_counter() - t_wall
+        k_end = k + 1
+        if not times or times[-1] != k_end * self.dt_ctrl:
+            times.append(k_end * self.dt_ctrl)
+            recs["x"].append(x.copy())
+            recs["u"].append(u.copy())
+            recs["gp"].append(recs["gp"][-1] if recs["gp"] else np.full((n, 3), np.nan))
+            recs["ff"].append(recs["ff"][-1] if recs["ff"] else np.full((n, 4, 3), np.nan))
+            recs["z"].append(recs["z"][-1] if recs["z"] else np.full((n, 3, 5), np.nan))
+        st = sc.sim.record_estimates
+        return make_result(
+            self, np.asarray(times), np.stack(recs["x"]), np.stack(recs["u"]), np.stack(recs["gp"]),
+            np.stack(recs["ff"]) if st else None, np.stack(recs["z"]) if st else None, status, reason, wall,
+        )
+
+
+def _rk4(x: np.ndarray, u: np.ndarray, params: Any, dt: float) -> np.ndarray:
+    """One classic RK4 step of eq. (3) with the input held (numpy, batched)."""
+    if isinstance(params, QuadrotorParams):
+        f: Callable[[np.ndarray], np.ndarray] = lambda s: quadrotor_dynamics(0.0, s, u, params)
+    else:
+        plist = list(params)
+
+        def f(s: np.ndarray) -> np.ndarray:
+            return np.stack([quadrotor_dynamics(0.0, s[i], u[i], plist[i]) for i in range(len(plist))])
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * dt * k1)
+    k3 = f(x + 0.5 * dt * k2)
+    k4 = f(x + dt * k3)
+    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+class _Progress:
+    """A minimal progress bar on stderr, only on a terminal."""
+
+    def __init__(self, total: int, enabled: bool | None) -> None:
+        self.total = max(total, 1)
+        if enabled is None:
+            enabled = sys.stderr.isatty()
+        self.enabled = bool(enabled) and sys.stderr.isatty()
+        self._last = -1.0
+
+    def update(self, k: int) -> None:
+        if not self.enabled:
+            return
+        frac = k / self.total
+        if frac - self._last < 0.01 and k < self.total:
+            return
+        self._last = frac
+        w = 30
+        fill = int(round(w * frac))
+        sys.stderr.write(f"\r[{'#' * fill}{'.' * (w - fill)}] {100 * frac:5.1f}%")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def simulate(scenario: Scenario, backend: str | None = None, controller: Controller | None = None, progress: bool | None = False, warn: bool = True):
+    """Run one scenario and return its :class:`~flatform.results.Result`."""
+    if warn:
+        _warn_if_unstable(scenario)
+    return Simulator(scenario, backend=backend, controller=controller, progress=progress).run()
+
+
+def simulate_batch(scenarios: Sequence[Scenario], progress: bool | None = False):
+    """Run independent scenarios as one compiled batch (a ``run`` dimension in the result)."""
+    return Simulator(list(scenarios), backend="numba", progress=progress).run()
+
+
+def _warn_if_unstable(scenario: Scenario) -> None:
+    try:
+        from ..analysis import stability_warnings
+    except ImportError:  # analysis module not available
+        return
+    for msg in stability_warnings(scenario):
+        from ..errors import UnstableConfigurationWarning
+
+        warnings.warn(msg, UnstableConfigurationWarning, stacklevel=3)

@@ -1,0 +1,152 @@
+"""Simulator: compiled vs numpy reference, batching, determinism, decentralization, exits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flatform import ExitStatus, Result, Scenario, simulate, simulate_batch
+from flatform.sim import _kernels as K
+from flatform.sim.engine import Simulator
+
+BASE = dict(
+    team={"n_agents": 4, "vehicle": {"preset": "ardrone2"}, "initial": {"mode": "formation", "position_error": [(0.3, -0.2, 0.1), (0, 0.1, 0), (-0.2, 0, 0.05), (0.1, 0.1, -0.1)]}},
+    graph={"kind": "paper-ring"},
+    leaders=[0],
+    formation={"shape": "paper"},
+    reference={"kind": "circle", "radius": 2.0, "omega": 0.4},
+    controller={"law": "exact", "gains": {"preset": "bandwidth", "bandwidth": 1.0}},
+    observer={"gains": "bandwidth", "bandwidth": 5.0},
+    feedforward={"mode": "observer-saturated", "bounds": (1.0, 0.5, 0.2, 0.1), "t_convergence": 1.0},
+    sim={"duration": 3.0, "settle_time": 1.0},
+)
+
+
+def _sc(**over) -> Scenario:
+    return Scenario.model_validate(BASE).with_overrides(over)
+
+
+CASES = [
+    {"controller.law": "exact", "feedforward.mode": "observer-saturated"},
+    {"controller.law": "exact", "feedforward.mode": "ideal"},
+    {"controller.law": "small-angle", "feedforward.mode": "observer"},
+    {"controller.law": "small-angle", "feedforward.mode": "none"},
+    {"controller.law": "cascaded", "feedforward.mode": "none"},
+    {"controller.law": "exact", "observer.measured": "position", "observer.discretization": "zoh", "sensors.neighbor_velocity": False},
+    {"controller.law": "exact", "sensors.position_noise_std": 0.01, "sensors.angle_noise_std": 0.002},
+    {"controller.law": "small-angle", "observer.init": "zero", "team.vehicle.preset": "crazyflie"},
+]
+
+
+@pytest.mark.parametrize("over", CASES, ids=[",".join(f"{k.split('.')[-1]}={v}" for k, v in c.items()) for c in CASES])
+def test_compiled_and_numpy_backends_agree(over):
+    sc = _sc(**over)
+    a = simulate(sc, backend="numba", warn=False)
+    b = simulate(sc, backend="numpy", warn=False)
+    assert a.status == b.status == "completed"
+    for var in ("states", "inputs", "guidance", "feedforward"):
+        va, vb = a.dataset[var].values, b.dataset[var].values
+        assert va.shape == vb.shape
+        assert np.nanmax(np.abs(va - vb)) < 1e-9, var
+    assert np.array_equal(a.time, b.time)
+    assert np.max(np.abs(a.dataset["states"].values[-1] - a.dataset["states"].values[0])) > 0.1  # it moved
+
+
+def test_batch_equals_single_runs_and_seeds_are_explicit():
+    scs = [_sc(**{"sim.seed": s, "sensors.position_noise_std": 0.01, "controller.gains.bandwidth": bw}) for s, bw in ((1, 1.0), (2, 1.2), (1, 0.8))]
+    batch = simulate_batch(scs)
+    assert batch.dataset.sizes["run"] == 3
+    for k, sc in enumerate(scs):
+        single = simulate(sc, warn=False)
+        assert np.array_equal(batch.dataset["states"].values[k], single.dataset["states"].values)
+    # same seed, same data; a different seed, different noise
+    again = simulate(scs[0], warn=False)
+    assert np.array_equal(again.dataset["states"].values, batch.dataset["states"].values[0])
+    other = simulate(scs[0].with_overrides({"sim.seed": 99}), warn=False)
+    assert not np.array_equal(other.dataset["states"].values, again.dataset["states"].values)
+    m = batch.metrics()
+    assert len(m["runs"]) == 3
+
+
+def test_parallel_kernel_equals_serial():
+    sc = _sc(**{"sim.parallel": "on", "sim.duration": 1.0})
+    a = simulate(sc, warn=False)
+    b = simulate(sc.with_overrides({"sim.parallel": "off"}), warn=False)
+    assert np.array_equal(a.dataset["states"].values, b.dataset["states"].values)
+
+
+def test_decentralization_non_neighbours_do_not_matter():
+    """Agent 0 of the line 0-1-2-3 never reads agent 3: moving agent 3 does not change agent 0's
+    first control, but changes agent 2's (its neighbour)."""
+    base = _sc(**{"graph.kind": "line", "sim.duration": 0.02, "feedforward.mode": "none"})
+    moved = base.with_overrides({"team.initial.position_error": [(0.3, -0.2, 0.1), (0, 0.1, 0), (-0.2, 0, 0.05), (1.1, -0.7, 0.3)]})
+    a = simulate(base, warn=False).dataset["inputs"].values[0]
+    b = simulate(moved, warn=False).dataset["inputs"].values[0]
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert not np.allclose(a[2], b[2])
+
+
+def test_divergence_keeps_the_data_up_to_failure():
+    sc = _sc(**{"controller.gains.preset": "explicit", "controller.gains.kx": [50.0, 1.0, 1.0, 0.1], "sim.duration": 20.0, "feedforward.mode": "none"})
+    r = simulate(sc, warn=False)
+    assert r.status == ExitStatus.DIVERGED.value
+    assert "tilt" in r.reason or "non-finite" in r.reason
+    t_end = r.time[-1]
+    assert 0 < t_end < 20.0
+    X = r.dataset["states"].values
+    assert np.all(np.isfinite(X[:-1]))  # every recorded sample before the failure is real data
+    m = r.metrics()
+    assert m["exit_status"] == "diverged" and np.isfinite(m["formation_error_rms_m"])
+
+
+def test_record_decimation_and_result_roundtrip(tmp_path):
+    sc = _sc(**{"sim.record_every": 5, "sim.duration": 1.0})
+    r = simulate(sc, warn=False)
+    assert np.allclose(np.diff(r.time), 0.1)
+    assert r.time[-1] == pytest.approx(1.0)
+    p = r.save(tmp_path / "run.nc")
+    back = Result.load(p)
+    assert np.array_equal(back.dataset["states"].values, r.dataset["states"].values)
+    assert back.scenario == sc
+    assert back.dataset.attrs["flatform_version"] and back.status == "completed"
+    assert not list(tmp_path.glob("*.tmp"))  # no temporary file left behind
+
+
+def test_formation_error_is_eq28():
+    r = simulate(_sc(**{"sim.duration": 0.5}), warn=False)
+    ds = r.dataset
+    X = ds["states"].values[..., :3]
+    ref = ds["reference"].values[:, 0, :3]
+    off = ds["offsets"].values
+    assert np.allclose(ds["formation_error"].values, X - ref[:, None, :] - off[None], atol=1e-15)
+    # the ring's guidance is eq. (30) from the recorded (noise-free) positions
+    from flatform.formation import guidance
+    from flatform.graph import Topology
+
+    g = guidance(X[3], Topology.preset("paper-ring"), off, ref[3])
+    assert np.allclose(ds["guidance"].values[3], g, atol=1e-12)
+
+
+def test_kernel_layout_constants_are_consistent():
+    cols = [v for k, v in vars(K).items() if k.startswith("P_") and isinstance(v, int)]
+    assert max(cols) < K.NP
+
+
+def test_user_controller_on_numpy_backend():
+    class Hover:
+        def reset(self):
+            self.calls = 0
+
+        def update(self, t, x, guidance):
+            self.calls += 1
+            u = np.zeros((x.shape[0], 4))
+            u[:, 0] = 0.42 * 9.81
+            return u
+
+    c = Hover()
+    sc = _sc(**{"sim.duration": 0.2, "team.initial.position_error": None, "reference": {"kind": "hover", "position": [0, 0, 1]}})
+    r = simulate(sc, backend="numpy", controller=c, warn=False)
+    assert c.calls == 10
+    assert np.allclose(r.dataset["states"].values[-1, :, 2], r.dataset["states"].values[0, :, 2], atol=1e-9)
+    with pytest.raises(ValueError, match="numpy backend"):
+        Simulator(sc, backend="numba", controller=c)
