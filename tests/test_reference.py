@@ -519,6 +519,17 @@ def test_csv_explicit_smoothing_and_outside() -> None:
     assert ref.duration == 12.0
 
 
+def test_csv_data_gap_uses_rank_deficient_path() -> None:
+    """A 7 s hole in the data leaves B-spline coefficients without data (rank-deficient design)."""
+    tg = np.r_[np.linspace(0.0, 5.0, 100), np.linspace(12.0, 20.0, 150)]
+    ref = CsvReference(_csv_signal(tg))
+    ti = np.r_[np.linspace(1.0, 4.0, 30), np.linspace(13.0, 19.0, 30)]
+    err = np.abs(ref.evaluate(ti, 3) - _csv_truth(ti)).max(axis=(0, 2))
+    assert np.all(err < np.array([1e-6, 1e-5, 1e-4, 1e-3])), err
+    gap = ref.evaluate(np.linspace(5.0, 12.0, 50), 5)
+    assert np.all(np.isfinite(gap)) and np.abs(gap[:, 0, :3]).max() < 5.0
+
+
 def test_csv_yaw_is_unwrapped() -> None:
     t = np.linspace(0.0, 10.0, 201)
     psi = np.angle(np.exp(1j * 1.0 * t))  # wraps at +-pi
@@ -636,8 +647,10 @@ def _good_lines(n: int = 10) -> list[str]:
     "lines, pattern",
     [
         (["t,X,Y,Z"] + _good_lines(5), "5 data rows; at least 8"),
-        (["t,X,Y,Z"] + _good_lines(4) + ["0.4,1,abc,1"] + _good_lines(10)[5:], "line 6: field Y = 'abc'"),
-        (["t,X,Y,Z"] + _good_lines(3) + ["0.3,1,0,nan"] + _good_lines(10)[4:], "line 5: field Z = 'nan' is not finite"),
+        (["t,X,Y,Z"] + _good_lines(4) + ["0.4,1,abc,1"] + _good_lines(10)[5:],
+         "line 6: field Y = 'abc'"),
+        (["t,X,Y,Z"] + _good_lines(3) + ["0.3,1,0,nan"] + _good_lines(10)[4:],
+         "line 5: field Z = 'nan' is not finite"),
         (["t,X,Y,Z"] + _good_lines(3) + ["0.1,1,0,1"] + _good_lines(10)[4:], "line 5: t = 0.1 is not greater"),
         (["t,X,Y,Z"] + _good_lines(3) + ["0.3,1,0"] + _good_lines(10)[4:], "line 5: 3 fields; expected 4"),
         (["t,X,Y,speed"] + _good_lines(), "line 1: header field 'speed' is unknown"),
@@ -695,3 +708,12 @@ def test_ramped_circle_invariants(radius, v_max, accel, n, t) -> None:
     assert a_norm == pytest.approx(speed**2 / radius, rel=1e-9, abs=1e-12)
     if t >= ref.t_ramp:
         assert speed == pytest.approx(v_max, rel=1e-12)
+
+
+def test_minimum_snap_uneven_times() -> None:
+    """Duration ratios up to ~50 are solved accurately; extreme ones raise, naming the range."""
+    W = [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 3.0, 2.0], [0.0, 0.0, 1.0]]
+    ok = MinimumSnap(W, [0.0, 1.0, 31.0, 32.0])
+    np.testing.assert_allclose(ok.evaluate([0.0, 1.0, 31.0, 32.0], 0)[:, 0, :3], W, atol=1e-9)
+    with pytest.raises(TrajectoryError, match="segment durations range from 1 s to 1e\\+04 s"):
+        MinimumSnap(W, [0.0, 1.0, 10001.0, 10002.0])

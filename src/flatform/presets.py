@@ -118,11 +118,13 @@ def _paper_experiment_stable() -> ReproductionPreset:
 def _aggressive() -> ReproductionPreset:
     base = Scenario.model_validate(
         dict(_PAPER_SIM, name="aggressive", faithful=False,
-             description="Ours: Assumption 1's aggressive regime: a 2 m circle at 1.5 rad/s (3 m/s, 4.5 m/s^2, about 25 deg of tilt), exact law (14)-(15) vs small-angle law (16)-(18), ideal vs estimated feedforward.",
+             description="Ours: Assumption 1's aggressive regime: a 2 m circle at 1.5 rad/s (3 m/s, 4.5 m/s^2, about 25 deg of tilt), exact law (14)-(15) vs small-angle law (16)-(18), ideal vs estimated feedforward. Every agent is a leader with no neighbours, so the laws are compared without the network coupling.",
              team=dict(_PAPER_TEAM, vehicle={"preset": "ardrone2", "unlimited": True}, initial={"mode": "formation"}),
+             graph={"kind": "edges", "edges": []},
+             leaders=[0, 1, 2, 3],
              reference={"kind": "circle", "radius": 2.0, "omega": 1.5},
              controller={"law": "exact", "gains": {"preset": "bandwidth", "bandwidth": 2.0}},
-             observer={"gains": "bandwidth", "bandwidth": 8.0, "measured": "position-velocity", "discretization": "zoh", "init": "measurement"},
+             observer={"gains": "bandwidth", "bandwidth": 30.0, "measured": "position-velocity", "discretization": "euler", "init": "measurement"},
              feedforward={"mode": "ideal", "bounds": (float("inf"),) * 4, "t_convergence": 0.0},
              sim={"duration": 20.0, "dt_physics": 0.001, "control_period": 0.02, "settle_time": 8.0})
     )

@@ -77,7 +77,8 @@ class Reference(Protocol):
     ----------
     smoothness : int
         ``k`` such that ``r`` is of class C^k on the whole real line (``C_INFINITY`` for
-        analytic references).  The library requires ``smoothness >= 5``
+        analytic references); the one documented exception is ``CsvReference`` with
+        ``outside="hold"``, which is C^k on its data interval only.  The library requires ``smoothness >= 5``
         (``REQUIRED_SMOOTHNESS``): the feedforward of eq. (14) uses ``r^(4)`` and the
         observer's Theorem 1 assumes a C^5 signal.  Derivatives of order ``<= smoothness``
         returned by ``evaluate`` are continuous in ``t``; higher orders are returned as the
@@ -554,17 +555,23 @@ class RampedCircle(_Base):
 
         Parameters
         ----------
-        t : ndarray, shape (N,)
+        t : array-like of float, shape (N,) (flattened otherwise)
             Times in s.
         order : int
             Highest derivative order.
+
+        Returns
+        -------
+        ndarray, shape (order + 1, N)
+            ``[j]`` is the j-th derivative of s (rad/s^j); s = phase for t <= 0.
         """
         P = np.polynomial.polynomial
         T = self.t_ramp
         w = self.v_max / self.radius
-        t = np.asarray(t, dtype=float).reshape(-1)
+        t = _as_times(t).reshape(-1)
+        order = _check_order(order)
         x = np.clip(t / T, 0.0, 1.0)
-        ramp = (t > 0.0) & (t < T)
+        ramp = (t >= 0.0) & (t < T)  # breakpoints take the right limit
         after = t >= T
         # evaluate the power series at min(x, 1 - x) (small argument, no cancellation) via
         # S(x) = 1 - S(1-x), S^(j)(x) = (-1)^(j+1) S^(j)(1-x) (j >= 1) and
@@ -788,6 +795,10 @@ class MinimumSnap(_Base):
     waypoints, C^5 at t_0 and t_{n-1} where the 6th derivative jumps to the hold.
     (Zero end derivatives only up to the 4th, as a degree-9 design would give, would
     make the hold transition merely C^4.)  ``duration`` is ``t_{n-1}``.
+
+    The QP conditioning grows like (longest / shortest segment duration)^7; ratios up to
+    about 50 are solved with waypoint errors below 1e-8 m.  Beyond that the constructor
+    raises TrajectoryError (split long segments with extra waypoints).
     """
 
     waypoints: Any
@@ -864,6 +875,27 @@ class MinimumSnap(_Base):
         return Q
 
     @classmethod
+    def _snap_basis(cls) -> np.ndarray:
+        """(12, 12) change of basis for the QP.
+
+        Column j < 4 is tau^j; column 4 + l is the 4-fold integral from 0 of
+        sqrt(2l+1) P_l(2 tau - 1) (orthonormal shifted Legendre), so the snap Gram matrix
+        of the columns on [0, 1] is diag(0, 0, 0, 0, 1, ..., 1).
+        """
+        P = np.polynomial.polynomial
+        nc = cls.degree + 1
+        Tb = np.zeros((nc, nc))
+        Tb[:4, :4] = np.eye(4)
+        for ell in range(nc - 4):
+            c_s = np.polynomial.legendre.leg2poly(np.eye(ell + 1)[ell])
+            poly = np.zeros(1)
+            for j, cj in enumerate(c_s):
+                poly = P.polyadd(poly, cj * P.polypow([-1.0, 2.0], j))
+            q = P.polyint(poly * math.sqrt(2 * ell + 1), 4)
+            Tb[: q.size, 4 + ell] = q
+        return Tb
+
+    @classmethod
     def _row(cls, k: int, tau: float) -> np.ndarray:
         """d^k/dtau^k of [1, tau, ..., tau^deg] at tau."""
         j = np.arange(cls.degree + 1)
@@ -902,39 +934,37 @@ class MinimumSnap(_Base):
             add([(m - 1, self._row(k, 1.0))], zero)
         A = np.array(rows)
         b = np.array(rhs)
-        Q1 = self._snap_gram()
-        # cost sum_i h_i^-7 c_i^T Q1 c_i, normalized by hmin^7 for conditioning
-        scale = (h.min() / h) ** 7
-        Q = sla.block_diag(*[s * Q1 for s in scale])
-        # KKT conditions Q x + A^T nu = 0, A x = b solved by the null-space method
-        # (rows of A normalized; x = x_p + Z y with A Z = 0, then Z^T Q Z y = -Z^T Q x_p),
-        # which is far better conditioned than factorizing the indefinite KKT matrix.
-        ncon = A.shape[0]
-        rn = np.linalg.norm(A, axis=1)
-        A, b = A / rn[:, None], b / rn[:, None]
-        x_p = np.linalg.lstsq(A, b, rcond=None)[0]
-        Z = sla.null_space(A)
+        # KKT conditions of min sum_i h_i^-7 ||snap_i||^2 s.t. A x = b, solved by the
+        # null-space method in a basis where the snap cost is a plain sum of squares:
+        # c_i = Tb y_i with y_i[:4] the cubic part (no snap) and ||snap_i||^2 = ||y_i[4:]||^2
+        # (4-fold integrals of orthonormal shifted Legendre polynomials).  Then y = y_p + Z u
+        # with Ay Z = 0 and u = argmin ||Wh (y_p + Z u)[snap part]|| by least squares, never
+        # forming the squared (ratio^7-conditioned) reduced Hessian.
+        Tb = self._snap_basis()
+        Ay = A @ sla.block_diag(*([Tb] * m))
+        ncon = Ay.shape[0]
+        rn = np.linalg.norm(Ay, axis=1)
+        Ay, b = Ay / rn[:, None], b / rn[:, None]
+        y_p = np.linalg.lstsq(Ay, b, rcond=None)[0]
+        Z = sla.null_space(Ay)
         if Z.shape[1]:
-            H = Z.T @ Q @ Z
-            try:
-                y = sla.solve(H, -(Z.T @ (Q @ x_p)), assume_a="pos")
-            except (np.linalg.LinAlgError, sla.LinAlgError):  # pragma: no cover - defensive
-                raise TrajectoryError(
-                    "MinimumSnap: the reduced KKT system is singular; the waypoint times are "
-                    "too uneven, use more evenly spaced times"
-                ) from None
-            sol = x_p + Z @ y
+            sel = np.concatenate([i * nc + np.arange(4, nc) for i in range(m)])
+            wh = np.repeat((h.min() / h) ** 3.5, nc - 4)[:, None]  # sqrt of h_i^-7 (scaled)
+            u = np.linalg.lstsq(wh * Z[sel], -(wh * y_p[sel]), rcond=None)[0]
+            y = y_p + Z @ u
         else:
-            sol = x_p
-        x = sol
-        resid = np.max(np.abs(A @ x - b)) if ncon else 0.0
-        tol = 1e-8 * max(1.0, float(np.max(np.abs(W))))
+            y = y_p
+        resid = np.max(np.abs(Ay @ y - b)) if ncon else 0.0
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(W))))
+        x = np.einsum("jl,mla->mja", Tb, y.reshape(m, nc, 3))
         if not np.all(np.isfinite(x)) or resid > tol:
             raise TrajectoryError(
-                f"MinimumSnap: KKT solve is inaccurate (constraint residual {resid:.3g} m); "
-                "the waypoint times are too uneven, use more evenly spaced times"
+                f"MinimumSnap: the KKT solve is inaccurate (constraint residual {resid:.3g} m); "
+                f"segment durations range from {h.min():.3g} s to {h.max():.3g} s, "
+                "respace the times or split long segments with extra waypoints"
             )
-        return x.reshape(m, nc, 3)
+        return x
+
 
     # -- public ------------------------------------------------------------------------
 
@@ -995,7 +1025,7 @@ class MinimumSnap(_Base):
 _CSV_DEGREE: Final[int] = 7
 _CSV_PENALTY_ORDER: Final[int] = 4
 _CSV_MAX_INTERVALS: Final[int] = 200
-_CSV_GCV_GRID: Final[int] = 40
+_CSV_GCV_GRID: Final[int] = 60
 _CSV_NAMES: Final[dict[str, int]] = {"t": 0, "time": 0, "x": 1, "y": 2, "z": 3, "psi": 4, "yaw": 4}
 _CSV_COLS: Final[tuple[str, ...]] = ("t", "X", "Y", "Z", "psi")
 
@@ -1112,59 +1142,80 @@ def _array_data(src: Any) -> np.ndarray:
 
 
 def _pspline_fit(t: np.ndarray, Y: np.ndarray, taus: list[float | None]) -> tuple[BSpline, list[float]]:
-    """Penalized degree-7 B-spline fit of each column of Y (P-spline, exact derivative penalty).
+    """Penalized degree-7 B-spline fit of each column of Y (exact derivative penalty).
 
     Minimizes ``sum_i (y_i - f(t_i))^2 + lam integral (f^(4))^2 dt`` with
     ``lam = tau^8 / dt_mean``, i.e. a low-pass of corner angular frequency ~ 1/tau.  Columns
-    whose tau is None get the generalized cross-validation choice over a log grid.
-    Solved by QR of the stacked least-squares problem (never the normal equations, whose
-    rounding would leak into the penalty's null space).
+    whose tau is None get the generalized cross-validation (GCV) choice over a log grid.
+
+    Numerics: the normal equations are never formed (their rounding leaks into the
+    penalty's null space, the cubics).  With ``[B | Y] = Q [[R, z], [0, r]]`` and the
+    penalty factor ``L`` (``c^T P c = ||L c||^2``), the SVD ``L R^-1 = U diag(sig) V^T``
+    (Demmler-Reinsch basis) makes every lam cost O(ncoef): ``c = R^-1 V diag(1/(1 + lam
+    sig^2)) V^T z``, ``trace(H) = sum 1/(1 + lam sig^2)``.  If B is rank deficient (data
+    gaps), each lam is solved by a QR factorization of the stacked problem instead.
     """
     k, q = _CSV_DEGREE, _CSV_PENALTY_ORDER
-    n = t.size
+    n, ncol = t.size, Y.shape[1]
     a, b = float(t[0]), float(t[-1])
-    m = int(min(n - 1, _CSV_MAX_INTERVALS))
+    m = int(max(1, min(_CSV_MAX_INTERVALS, (n - k) // 2)))
     h = (b - a) / m
     ku = np.arange(-k, m + k + 1, dtype=float)  # knots in units of h
     kn = a + h * ku
     kn[k], kn[k + m] = a, b
-    ncoef = kn.size - k - 1
+    nc = kn.size - k - 1
     # exact penalty factor in knot units: integral (g^(q))^2 du by Gauss-Legendre
     xg, wg = np.polynomial.legendre.leggauss(k - q + 1)
     pts = (np.arange(m)[:, None] + 0.5 * (xg[None, :] + 1.0)).ravel()
     wts = np.tile(0.5 * wg, m)
-    D = BSpline(ku, np.eye(ncoef), k).derivative(q)(pts)
+    D = BSpline(ku, np.eye(nc), k).derivative(q)(pts)
     L = np.linalg.qr(np.sqrt(wts)[:, None] * D, mode="r")
-    # QR of the design matrix, in chunks
-    R = np.zeros((0, ncoef))
-    z = np.zeros((0, Y.shape[1]))
+    # R factor of [B | Y], accumulated over row chunks
+    Rf = np.zeros((0, nc + ncol))
     chunk = 4096
-    for s in range(0, n, chunk):
-        Bc = BSpline.design_matrix(t[s:s + chunk], kn, k).toarray()
-        Qc, R = np.linalg.qr(np.vstack([R, Bc]))
-        z = Qc.T @ np.vstack([z, Y[s:s + chunk]])
-    rss0 = np.maximum((Y**2).sum(0) - (z**2).sum(0), 0.0)
+    for s0 in range(0, n, chunk):
+        Bc = BSpline.design_matrix(t[s0:s0 + chunk], kn, k).toarray()
+        Rf = np.linalg.qr(np.vstack([Rf, np.hstack([Bc, Y[s0:s0 + chunk]])]), mode="r")
+    Rf = np.vstack([Rf, np.zeros((max(0, nc + ncol - Rf.shape[0]), nc + ncol))])
+    R, z = Rf[:nc, :nc], Rf[:nc, nc:]
+    rss0 = (Rf[nc:, nc:] ** 2).sum(0)
     dt = (b - a) / (n - 1)
-    nr = R.shape[0]
+    d = np.abs(np.diag(R))
+    full_rank = bool(d.min() > 1e-10 * d.max())
+    if full_rank:
+        Mt = sla.solve_triangular(R, L.T, trans="T")  # (L R^-1)^T
+        _, sv, Vt = np.linalg.svd(Mt.T)  # Vt is (nc, nc); L may have fewer rows than nc
+        sig = np.zeros(nc)
+        sig[: sv.size] = sv
+        zv = Vt @ z  # (nc, ncol)
 
     def solve(tau: float) -> tuple[np.ndarray, np.ndarray, float]:
         lam = tau ** (2 * q) / dt * h ** (1 - 2 * q)
-        Qa, Ra = np.linalg.qr(np.vstack([R, math.sqrt(lam) * L]))
-        top = Qa[:nr]
-        proj = top.T @ z
-        C = sla.solve_triangular(Ra, proj)
-        rss = rss0 + ((z - top @ proj) ** 2).sum(0)
-        return C, rss, float((top**2).sum())
+        if full_rank:
+            f = 1.0 / (1.0 + lam * sig**2)
+            C = sla.solve_triangular(R, Vt.T @ (f[:, None] * zv))
+            rss = rss0 + (((1.0 - f)[:, None] * zv) ** 2).sum(0)
+            return C, rss, float(f.sum())
+        # rank-deficient B: R factor of [[R, z], [sqrt(lam) L, 0]] (data + penalty have full
+        # rank), trace(H) = ||R Ra^-1||_F^2
+        aug = np.vstack([np.hstack([R, z]), np.hstack([math.sqrt(lam) * L,
+                                                       np.zeros((L.shape[0], ncol))])])
+        Ra = np.linalg.qr(aug, mode="r")[:nc]
+        C = sla.solve_triangular(Ra[:, :nc], Ra[:, nc:])
+        rss = rss0 + ((R @ C - z) ** 2).sum(0)
+        G = sla.solve_triangular(Ra[:, :nc], R.T, trans="T")
+        return C, rss, float((G**2).sum())
 
-    coefs = np.zeros((ncoef, Y.shape[1]))
-    chosen: list[float] = [0.0] * Y.shape[1]
+    coefs = np.zeros((nc, ncol))
+    chosen: list[float] = [0.0] * ncol
     auto = [j for j, tau in enumerate(taus) if tau is None]
     if auto:
-        best = np.full(Y.shape[1], np.inf)
+        best = np.full(ncol, np.inf)
         for tau in np.geomspace(dt, 0.5 * (b - a), _CSV_GCV_GRID):
             C, rss, trH = solve(float(tau))
-            denom = (n - trH) ** 2
-            gcv = n * rss / denom if n - trH > 1e-6 * n else np.full(rss.shape, np.inf)
+            if n - trH <= 1e-6 * n:
+                continue
+            gcv = n * rss / (n - trH) ** 2
             for j in auto:
                 if gcv[j] < best[j]:
                     best[j] = gcv[j]
@@ -1190,8 +1241,8 @@ class CsvReference(_Base):
     the columns (``t``/``time``, ``X``, ``Y``, ``Z``, ``psi``/``yaw``, any order, case
     insensitive); ``#`` starts a comment; fields are comma separated.
 
-    Each coordinate f is the degree-7 B-spline on uniform knots (at most 200 intervals)
-    minimizing ``sum_i (y_i - f(t_i))^2 + lam integral (f^(4))^2 dt``,
+    Each coordinate f is the degree-7 B-spline on uniform knots (min(200, (n-7)//2)
+    intervals) minimizing ``sum_i (y_i - f(t_i))^2 + lam integral (f^(4))^2 dt``,
     ``lam = tau^8 / dt_mean``: a low-pass whose response to angular frequency w is about
     ``1 / (1 + (w tau)^8)``.  Derivatives are those of the spline (``BSpline.derivative``).
 
@@ -1284,7 +1335,8 @@ class CsvReference(_Base):
         for k in range(min(order, _CSV_DEGREE) + 1):
             val = self._splines[k](tc)
             if hold and k > 0:
-                val = np.where(((t >= t0) & (t <= t1))[:, None], val, 0.0)
+                # right limit at the breakpoints t0, t1
+                val = np.where(((t >= t0) & (t < t1))[:, None], val, 0.0)
             out[:, k, :] = val
         return out
 

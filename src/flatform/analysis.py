@@ -1,0 +1,1147 @@
+"""Linear stability and convergence analysis of a scenario, before it is flown.
+
+What the paper leaves to the reader (NOTES, "open question"): Theorem 2 treats one agent
+with a bounded observer error, but the guidance vector X^d (eq. 30) is made of the
+neighbours' closed-loop motion, so whether the **whole team** (every agent, its observer,
+the graph coupling, the feedforward) is stable must be computed. This module does it on
+the linearization about hover, along one horizontal axis (X and Y are identical and
+decoupled under (16)-(18) with psi = 0).
+
+Model of one agent, one axis (small-angle law (16)-(18); the exact law (14)-(15)
+linearizes about hover to the same chain)::
+
+    p = [X, X', X'', X'''] = [X, Xd, g theta, g theta_dot],   X'''' = u  (held over a period)
+    u = ff4 - k4 (X''' - ff3) - k3 (X'' - ff2) - k2 (X' - ff1) - k1 (X - X^d)   (17)/(33)
+
+The cascaded baseline (outer PD, attitude PD, Xdd = g theta, theta_d = a_x / g) is the
+same chain with ``u = kp_att (a_x - X'') - kd_att X'''`` and
+``a_x = kp (X^d - X) + kd (ff1 - X')`` (+ ff2 with ``use_feedforward``). The guidance of
+eq. (30) in error coordinates ``e_i = X_i - r - d_i0`` is ``X^d - r - d = W e`` with
+``W = (G^D + G^L)^{-1} G^A = I - G-bar``, and ``gv = W e' + r'`` when neighbours'
+velocities are measured.
+
+Feedforward modes: ``none``; ``observer`` / ``observer-saturated`` (the estimate of eq.
+(20) before its update, saturations (33)-(34) taken as inactive); ``ideal`` (the
+neighbours' true derivatives; in the sampled model the 4th derivative comes from the
+input they held over the previous period, as in the compiled kernel).
+
+Since every agent has the same linear loop and the coupling is through ``W``, which is
+similar to a symmetric matrix (Prop. 2), the network is block-diagonalized by ``W``'s
+eigenvectors: its eigenvalues are the union over the eigenvalues ``mu`` of G-bar of those
+of one small per-mode loop (:func:`linear_network` builds the full matrices; tests check
+both agree). With ``ff = 0`` each mode is ``s^4 + k4 s^3 + k3 s^2 + k2 s + k1 mu``.
+
+Public functions: :func:`analyze`, :func:`stability_warnings`, :func:`format_summary`,
+:func:`design_search`, :func:`linear_network`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+import scipy.linalg
+
+from . import observer as obs
+from .control.base import FlatnessGains, hurwitz_poles
+from .errors import FlatformError, ParameterError
+from .graph import Topology
+from .scenario import BuiltScenario, Scenario
+
+__all__ = ["analyze", "stability_warnings", "format_summary", "design_search", "linear_network"]
+
+#: at most this many eigenvalues are listed (the slowest ones)
+MAX_LISTED_EIGENVALUES = 20
+#: the full-network H2 norm (dense Lyapunov equation) is computed up to this many states
+MAX_H2_STATES = 1500
+#: per-mode summaries are listed up to this many distinct G-bar eigenvalues
+MAX_LISTED_MODES = 50
+
+_FF_MODES = ("none", "observer", "observer-saturated", "ideal")
+
+
+# --------------------------------------------------------------------------------------
+# JSON helpers
+# --------------------------------------------------------------------------------------
+def _cplx(z: Any) -> list[float]:
+    z = complex(z)
+    return [float(z.real), float(z.imag)]
+
+
+def _clist(a: Iterable[Any]) -> list[list[float]]:
+    return [_cplx(z) for z in a]
+
+
+def _f(x: Any) -> float | None:
+    """Finite float or None (JSON has no inf/nan)."""
+    if x is None:
+        return None
+    v = float(x)
+    return v if math.isfinite(v) else None
+
+
+def _jsonify(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonify(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonify(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonify(x.tolist())
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (complex, np.complexfloating)):
+        return _cplx(x)
+    if isinstance(x, (float, np.floating)):
+        return _f(x)
+    return x
+
+
+def _sort_slowest(ev: np.ndarray) -> np.ndarray:
+    """Sort by real part descending (slowest / most unstable first), then by |imag|."""
+    ev = np.asarray(ev, dtype=complex)
+    return ev[np.lexsort((np.abs(ev.imag), -ev.real))]
+
+
+def _poly_entry(coeffs_high_first: Sequence[float]) -> dict[str, Any]:
+    c = np.asarray(coeffs_high_first, dtype=float)
+    p = _sort_slowest(np.roots(c))
+    return {
+        "characteristic_polynomial": [float(v) for v in c],
+        "poles": _clist(p),
+        "max_real_part": float(np.max(p.real)),
+        "hurwitz": bool(np.all(p.real < 0.0)),
+    }
+
+
+def _gain_entry(gains: Sequence[float]) -> dict[str, Any]:
+    """Poles of s^n + k_n s^(n-1) + ... + k_1 (gains lowest order first)."""
+    k = np.asarray(gains, dtype=float)
+    p = _sort_slowest(hurwitz_poles(tuple(k)))
+    return {
+        "gains_k1_first": [float(v) for v in k],
+        "characteristic_polynomial": [1.0] + [float(v) for v in k[::-1]],
+        "poles": _clist(p),
+        "max_real_part": float(np.max(p.real)),
+        "hurwitz": bool(np.all(p.real < 0.0)),
+    }
+
+
+# --------------------------------------------------------------------------------------
+# the per-agent linear loop
+# --------------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class _Loop:
+    """One agent's linearized loop along one axis (see the module docstring).
+
+    The plant is a chain of ``nc`` integrators (4 on X/Y, 2 on Z) whose top derivative
+    ``u = X^(nc)`` is held over a control period; the law is
+    ``u = -kfb . [X .. X^(nc-1)] + cg X^d + cf . [ff1 .. ff4]``.
+    """
+
+    nc: int
+    kfb: tuple[float, ...]
+    cg: float
+    cf: tuple[float, float, float, float]
+    ff: str  # effective feedforward: "none", "observer", "ideal"
+    L: np.ndarray  # (5, m)
+    measured: str
+    Ad: np.ndarray  # (5, 5)
+    Bd: np.ndarray  # (5, m)
+    measvel: bool
+    T: float  # control period, s
+
+    @property
+    def m(self) -> int:
+        return int(self.L.shape[1])
+
+
+def _chain(nc: int) -> tuple[np.ndarray, np.ndarray]:
+    A = np.diag(np.ones(nc - 1), 1)
+    B = np.zeros((nc, 1))
+    B[nc - 1, 0] = 1.0
+    return A, B
+
+
+@functools.lru_cache(maxsize=64)
+def _zoh_chain(nc: int, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH of the nc-integrator chain with its top derivative held."""
+    A, B = _chain(nc)
+    aug = np.zeros((nc + 1, nc + 1))
+    aug[:nc, :nc] = A
+    aug[:nc, nc:] = B
+    E = scipy.linalg.expm(aug * T)
+    return E[:nc, :nc].copy(), E[:nc, nc:].copy()
+
+
+def _axis_gains(sc: Scenario, axis: str) -> tuple[tuple[float, ...], float, tuple[float, ...]]:
+    """(kfb, cg, cf) of the law on one axis ("x", "y" or "z")."""
+    c = sc.controller
+    if c.law == "cascaded":
+        cg_ = c.cascaded.build()
+        uf = 1.0 if c.cascaded.use_feedforward else 0.0
+        if axis == "z":  # eq. (10) with the baseline's kz
+            k1, k2 = cg_.kz
+            return (k1, k2), k1, (k2 * uf, uf, 0.0, 0.0)
+        j = 1 if axis == "x" else 0  # pitch moves X, roll moves Y
+        kpa, kda = cg_.kp_att[j], cg_.kd_att[j]
+        kfb = (kpa * cg_.kp, kpa * cg_.kd, kpa, kda)
+        return kfb, kpa * cg_.kp, (kpa * cg_.kd * uf, kpa * uf, 0.0, 0.0)
+    g = c.gains.build()
+    if axis == "z":  # eq. (10): Z'' = Z''d - k2Z (Z' - Z'd) - k1Z (Z - Z^d)
+        k1, k2 = g.kz
+        return (k1, k2), k1, (k2, 1.0, 0.0, 0.0)
+    k = g.kx if axis == "x" else g.ky
+    return tuple(k), k[0], (k[1], k[2], k[3], 1.0)
+
+
+def _effective_ff(sc: Scenario) -> str:
+    if sc.controller.law == "cascaded" and not sc.controller.cascaded.use_feedforward:
+        return "none"
+    mode = sc.feedforward.mode
+    if mode in ("observer", "observer-saturated"):
+        return "observer"
+    return mode
+
+
+def _observer_gain(sc: Scenario) -> np.ndarray:
+    from .sim.engine import observer_gain
+
+    return np.asarray(observer_gain(sc), dtype=float)
+
+
+def _loop(sc: Scenario, axis: str, L: np.ndarray | None = None) -> _Loop:
+    kfb, cg, cf = _axis_gains(sc, axis)
+    if L is None:
+        L = _observer_gain(sc)
+    T = float(sc.sim.control_period)
+    Ad, Bd = obs.discretize(L, sc.observer.measured, T, sc.observer.discretization)
+    return _Loop(
+        nc=len(kfb), kfb=tuple(float(v) for v in kfb), cg=float(cg), cf=tuple(float(v) for v in cf),
+        ff=_effective_ff(sc), L=L, measured=sc.observer.measured, Ad=Ad, Bd=Bd,
+        measvel=bool(sc.sensors.neighbor_velocity), T=T,
+    )
+
+
+def _local(loop: _Loop, discrete: bool) -> dict[str, np.ndarray]:
+    """Agent-level blocks: x_i' (or x_i(k+1)) = Ax x_i + Bu u_i + Es sigbar_i,
+    u_i = Kx x_i + Ks sigbar_i + Kw w_i, sig_i = Msig x_i + Nsig u_i, where sigbar is the
+    neighbour average W sig (+ leader terms) of sig = [X, X', X'', X''', X^(4)]."""
+    nc = loop.nc
+    obsv = loop.ff == "observer"
+    up = discrete and loop.ff == "ideal"
+    nx = nc + (5 if obsv else 0) + (1 if up else 0)
+    I = np.eye(nx)
+    Sp = I[:nc]
+    kfb = np.asarray(loop.kfb)
+    cf = np.asarray(loop.cf)
+    Kx = -(kfb @ Sp)[None, :]
+    if obsv:
+        Sz = I[nc:nc + 5]
+        Kx = Kx + (cf @ Sz[1:5])[None, :]  # ff_k = z_k, the estimate before its update
+    Ks = np.zeros((1, 5))
+    Ks[0, 0] = loop.cg  # - k1 (X - X^d)
+    if loop.ff == "ideal":
+        Ks[0, 1:] = cf
+    Kw = np.array([[-kfb[0]]])  # own measured position X + w
+    Msig = np.zeros((5, nx))
+    Msig[:nc] = Sp
+    Nsig = np.zeros((5, 1))
+    Ax = np.zeros((nx, nx))
+    Bu = np.zeros((nx, 1))
+    Es = np.zeros((nx, 5))
+    zs = slice(nc, nc + 5)
+    if discrete:
+        Phi, Gam = _zoh_chain(nc, loop.T)
+        Ax[:nc, :nc] = Phi
+        Bu[:nc] = Gam
+        if obsv:
+            Ax[zs, zs] = loop.Ad
+            Es[zs, 0] = loop.Bd[:, 0]
+            if loop.m == 2:
+                Es[zs, 1] = loop.Bd[:, 1] * (1.0 if loop.measvel else 0.0)
+        if up:
+            Bu[-1, 0] = 1.0  # u_prev(k+1) = u(k)
+            Msig[nc, -1] = 1.0  # neighbours' top derivative from the input they held over the last period
+    else:
+        Ac_, Bc_ = _chain(nc)
+        Ax[:nc, :nc] = Ac_
+        Bu[:nc] = Bc_
+        Nsig[nc, 0] = 1.0  # X^(nc) = u
+        if obsv:
+            Ao, _ = obs.error_matrices(loop.L, loop.measured)
+            Ax[zs, zs] = Ao  # z' = A z - L (C z - y) = A_o z + L y
+            Es[zs, 0] = loop.L[:, 0]
+            if loop.m == 2:
+                Es[zs, 1] = loop.L[:, 1] * (1.0 if loop.measvel else 0.0)
+    return dict(nx=np.array(nx), Ax=Ax, Bu=Bu, Es=Es, Kx=Kx, Ks=Ks, Kw=Kw, Msig=Msig, Nsig=Nsig)
+
+
+def _assemble(loc: dict[str, np.ndarray], W: np.ndarray, b: np.ndarray) -> dict[str, np.ndarray]:
+    """Closed-loop network matrices for the coupling W (n, n) and leader weights b (n,).
+
+    Returns A, B_r (inputs r, r', r'', r''', r''''), B_w (position-measurement noise, one
+    per agent), C, D_r with e = C x + D_r [r..r''''] the formation error of each agent.
+    """
+    n = W.shape[0]
+    nx = int(loc["nx"])
+    In = np.eye(n)
+    I5 = np.eye(5)
+    k = np.kron
+    Kx, Ks, Kw = k(In, loc["Kx"]), k(In, loc["Ks"]), loc["Kw"][0, 0] * In
+    M, N = k(In, loc["Msig"]), k(In, loc["Nsig"])
+    Wf = k(W, I5)
+    Br5 = k(np.asarray(b, dtype=float).reshape(n, 1), I5)
+    e0 = np.zeros((5, 1))
+    e0[0, 0] = 1.0
+    W0 = k(W, e0)  # noise on neighbours' measured positions enters X^d
+    Ax, Bu, Es = k(In, loc["Ax"]), k(In, loc["Bu"]), k(In, loc["Es"])
+    loop_m = In - Ks @ Wf @ N  # algebraic loop of the continuous ideal mode: (I - W) = G-bar
+    Q = np.linalg.inv(loop_m) if np.any(N) else In
+    Ux = Q @ (Kx + Ks @ Wf @ M)
+    Ur = Q @ (Ks @ Br5)
+    Uw = Q @ (Ks @ W0 + Kw)
+    A = Ax + Bu @ Ux + Es @ (Wf @ (M + N @ Ux))
+    B_r = Bu @ Ur + Es @ (Wf @ N @ Ur + Br5)
+    B_w = Bu @ Uw + Es @ (Wf @ N @ Uw + W0)
+    Cl = np.zeros((1, nx))
+    Cl[0, 0] = 1.0
+    C = k(In, Cl)
+    D_r = np.zeros((n, 5))
+    D_r[:, 0] = -1.0
+    return {"A": A, "B_r": B_r, "B_w": B_w, "C": C, "D_r": D_r}
+
+
+def _coupling(topo: Topology) -> tuple[np.ndarray, np.ndarray]:
+    """W = (G^D + G^L)^{-1} G^A = I - G-bar and the leader weights b = l_i / (|N_i| + l_i)."""
+    dl = topo.degrees().astype(float) + topo.is_leader.astype(float)
+    W = topo.adjacency_matrix() / dl[:, None]
+    b = topo.is_leader.astype(float) / dl
+    return W, b
+
+
+@functools.lru_cache(maxsize=256)
+def _modes_cached(topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    dl = topo.degrees().astype(float) + topo.is_leader.astype(float)
+    s = 1.0 / np.sqrt(dl)
+    S = s[:, None] * topo.adjacency_matrix() * s[None, :]
+    w, Qm = np.linalg.eigh(S)  # W = D^-1/2 S D^1/2 = V diag(w) V^-1
+    V = s[:, None] * Qm
+    Vinv = Qm.T * np.sqrt(dl)[None, :]
+    return w, V, Vinv
+
+
+def _modes(topo: Topology) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eigen-decomposition of W: eigenvalues w = 1 - mu (mu of G-bar), V, V^-1."""
+    return _modes_cached(topo)
+
+
+def _unique(w: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    ws = np.sort(w)
+    vals: list[float] = []
+    counts: list[int] = []
+    for v in ws:
+        if vals and abs(v - vals[-1]) <= tol * max(1.0, abs(v)):
+            counts[-1] += 1
+        else:
+            vals.append(float(v))
+            counts.append(1)
+    return np.array(vals), np.array(counts)
+
+
+def _mode_system(loop: _Loop, w: float, discrete: bool) -> dict[str, np.ndarray]:
+    return _assemble(_local(loop, discrete), np.array([[w]]), np.array([1.0]))
+
+
+def _state_names(loop: _Loop, discrete: bool, axis: str) -> list[str]:
+    q = "Z" if axis == "z" else axis.upper()
+    names = [q + "'" * k for k in range(loop.nc)]
+    if loop.ff == "observer":
+        names += [f"z{k}" for k in range(5)]
+    if discrete and loop.ff == "ideal":
+        names += ["u_prev"]
+    return names
+
+
+def linear_network(scenario: Scenario, discrete: bool = False, axis: str = "x") -> dict[str, Any]:
+    """Full linearized closed loop of the team along one axis.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The configuration (law, gains, observer, feedforward mode, graph, control period).
+    discrete : bool
+        False: continuous model (observer ``z' = A z - L (C z - y)``, neighbours' current
+        derivatives in the ideal mode). True: the sampled-data loop at ``sim.control_period``
+        (exact ZOH of the held command, the scenario's ``Ad, Bd``, estimate used before
+        its update, ideal top derivative from the previous period's input).
+    axis : {"x", "y", "z"}
+        Horizontal axis (X and Y differ only if the scenario's X and Y gains differ), or
+        the altitude loop (10), a 2-integrator chain coupled through the same guidance.
+
+    Returns
+    -------
+    dict
+        ``A`` (N, N), ``B_r`` (N, 5) inputs ``[r, r', r'', r''', r'''']`` (m, m/s, ..),
+        ``B_w`` (N, n) white noise on each agent's measured position (m), ``C`` (n, N),
+        ``D_r`` (n, 5): formation error ``e_i = X_i - r - d_i0 = C x + D_r r`` (m);
+        ``states_per_agent``, ``state_names`` (per agent), ``n_agents``, ``discrete``,
+        ``dt`` (s or None). States are agent-major: ``x = [x_0, x_1, ..]``.
+    """
+    sc = _check_scenario(scenario)
+    if axis not in ("x", "y", "z"):
+        raise ParameterError(f"axis = {axis!r} must be 'x', 'y' or 'z'")
+    built = sc.build()
+    loop = _loop(sc, axis)
+    W, b = _coupling(built.topology)
+    loc = _local(loop, discrete)
+    out: dict[str, Any] = dict(_assemble(loc, W, b))
+    out.update(states_per_agent=int(loc["nx"]), state_names=_state_names(loop, discrete, axis),
+               n_agents=built.n_agents, discrete=bool(discrete), dt=loop.T if discrete else None, axis=axis)
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# network analysis
+# --------------------------------------------------------------------------------------
+def _network_modes(loop: _Loop, topo: Topology) -> dict[str, Any]:
+    w, _, _ = _modes(topo)
+    vals, counts = _unique(w)
+    ev_c: list[complex] = []
+    ev_d: list[complex] = []
+    per_mode = []
+    for wv, cnt in zip(vals, counts):
+        ec = np.linalg.eigvals(_mode_system(loop, wv, False)["A"])
+        ed = np.linalg.eigvals(_mode_system(loop, wv, True)["A"])
+        ev_c.extend(list(ec) * int(cnt))
+        ev_d.extend(list(ed) * int(cnt))
+        per_mode.append({"mu": 1.0 - wv, "multiplicity": int(cnt), "max_real_part": float(np.max(ec.real)),
+                         "spectral_radius": float(np.max(np.abs(ed)))})
+    per_mode.sort(key=lambda d: d["mu"])
+    return {"continuous": np.array(ev_c), "discrete": np.array(ev_d), "per_mode": per_mode}
+
+
+def _freq_response(loop: _Loop, topo: Topology, omega: float) -> np.ndarray:
+    """Complex gain r -> e_i at s = j omega (continuous model, modal form), shape (n,).
+
+    With W = V diag(w) V^-1 the input b r decouples: e = V diag(H_m) V^-1 b r - r.
+    """
+    w, V, Vinv = _modes(topo)
+    _, b = _coupling(topo)
+    c = Vinv @ b
+    s = 1j * omega
+    svec = np.array([1.0, s, s**2, s**3, s**4])
+    vals, _ = _unique(w)
+    Hv = np.empty(vals.size, dtype=complex)
+    for k, wv in enumerate(vals):
+        sysm = _mode_system(loop, wv, False)
+        A, Br, C = sysm["A"], sysm["B_r"], sysm["C"]
+        x = np.linalg.solve(s * np.eye(A.shape[0]) - A, Br @ svec)
+        Hv[k] = complex((C @ x)[0])
+    idx = np.array([int(np.argmin(np.abs(vals - wk))) for wk in w])
+    return V @ (Hv[idx] * c) - 1.0
+
+
+def _h2(loop: _Loop, built: BuiltScenario) -> tuple[float, float] | None:
+    """H2 norm from unit white noise on every agent's measured position to the formation
+    error (one axis): (total over agents, max per agent). None when too large."""
+    W, b = _coupling(built.topology)
+    loc = _local(loop, False)
+    if built.n_agents * int(loc["nx"]) > MAX_H2_STATES:
+        return None
+    sysf = _assemble(loc, W, b)
+    A, Bw, C = sysf["A"], sysf["B_w"], sysf["C"]
+    P = scipy.linalg.solve_continuous_lyapunov(A, -Bw @ Bw.T)  # A P + P A^T + Bw Bw^T = 0
+    cov = C @ P @ C.T
+    d = np.clip(np.diag(cov), 0.0, None)
+    return float(math.sqrt(max(float(np.trace(cov)), 0.0))), float(math.sqrt(float(np.max(d))))
+
+
+def _dominant_frequency(built: BuiltScenario) -> tuple[float, float, str]:
+    """(omega rad/s, amplitude m, how) of the reference's horizontal motion."""
+    ref = built.reference
+    kind = getattr(ref, "kind", "")
+    if kind == "hover":
+        return 0.0, 0.0, "hover: constant reference"
+    if kind in ("circle", "helix"):
+        return abs(float(ref.omega)), float(ref.radius), f"{kind}: omega and radius"
+    if kind == "ramped_circle":
+        return float(ref.v_max / ref.radius), float(ref.radius), "ramped circle: cruise rate v_max / radius and radius"
+    if kind == "lemniscate":
+        return abs(float(ref.omega)), float(ref.a), "lemniscate: X component (omega, a); Y has a/2 at 2 omega"
+    # generic: dominant FFT peak of the sampled horizontal reference
+    D = float(built.scenario.sim.duration)
+    N = 4096
+    t = np.linspace(0.0, D, N, endpoint=False)
+    r = built.reference.evaluate(t, order=0)[:, 0, :2]
+    best = (0.0, 0.0)
+    for a in range(2):
+        x = r[:, a] - np.mean(r[:, a])
+        F = np.fft.rfft(x)
+        if F.size < 2:
+            continue
+        kpk = 1 + int(np.argmax(np.abs(F[1:])))
+        amp = 2.0 * abs(F[kpk]) / N
+        if amp > best[1]:
+            best = (2.0 * math.pi * kpk / D, amp)
+    return best[0], best[1], "dominant FFT peak of the sampled reference over sim.duration"
+
+
+def _axis_network(loop: _Loop, topo: Topology) -> dict[str, Any]:
+    modes = _network_modes(loop, topo)
+    ec = _sort_slowest(modes["continuous"])
+    ed = modes["discrete"]
+    ed = ed[np.argsort(-np.abs(ed), kind="stable")]
+    max_re = float(np.max(ec.real))
+    rho = float(np.max(np.abs(ed)))
+    nx = loop.nc + (5 if loop.ff == "observer" else 0)
+    return {
+        "chain_order": loop.nc,
+        "states_per_agent": nx,
+        "n_states": nx * topo.n_agents,
+        "max_real_part": max_re,
+        "continuous_stable": bool(max_re < 0.0),
+        "spectral_radius": rho,
+        "discrete_rate_per_s": _f(math.log(rho) / loop.T) if rho > 0 else None,
+        "stable": bool(rho < 1.0),
+        "slowest_mode_time_constant_s": (-1.0 / max_re) if max_re < 0 else None,
+        "eigenvalues": _clist(ec[:MAX_LISTED_EIGENVALUES]),
+        "discrete_eigenvalues": _clist(ed[:MAX_LISTED_EIGENVALUES]),
+        "n_eigenvalues": int(ec.size),
+        "per_mode": modes["per_mode"][:MAX_LISTED_MODES],
+        "_ec": ec,
+    }
+
+
+def _network(sc: Scenario, built: BuiltScenario, L: np.ndarray, detail: bool) -> dict[str, Any]:
+    topo = built.topology
+    axes = (["x"] if _same_axes(sc) else ["x", "y"]) + ["z"]
+    loops = {a: _loop(sc, a, L) for a in axes}
+    per = {a: _axis_network(loops[a], topo) for a in axes}
+    T = float(sc.sim.control_period)
+    eff = _effective_ff(sc)
+    worst = max(axes, key=lambda a: (per[a]["spectral_radius"], per[a]["max_real_part"]))
+    max_re = max(per[a]["max_real_part"] for a in axes)
+    rho = max(per[a]["spectral_radius"] for a in axes)
+    ec_all = _sort_slowest(np.concatenate([per[a]["_ec"] for a in axes]))
+    notes = [
+        "linearization about hover; X and Y are identical and decoupled under (16)-(18) with psi = 0 ('x' stands for both "
+        "unless their gains differ); 'z' is the altitude loop (10), coupled through the same guidance vector (30)",
+    ]
+    if sc.controller.law == "exact":
+        notes.append("law 'exact': its linearization about hover is the small-angle law (16)-(18), so the same model is used")
+    if sc.controller.law == "cascaded":
+        notes.append("law 'cascaded': per agent the linearized chain X'' = g theta, attitude PD, theta_d = a_x / g, ZOH of the torque command")
+        if not sc.controller.cascaded.use_feedforward:
+            notes.append("cascaded baseline without use_feedforward: the feedforward is zero whatever feedforward.mode says")
+    if sc.feedforward.mode == "observer-saturated":
+        notes.append("saturation bounds of (33)-(34) are ignored (taken as inactive/unbounded), as after T_convergence")
+    if eff == "observer":
+        notes.append("feedforward = observer estimates of orders 1..4 used before their update at each step, as in the kernel")
+    if eff == "ideal":
+        notes.append("ideal feedforward: neighbours' true derivatives (continuous model: current ones; sampled model: the top "
+                     "derivative comes from the input they held over the previous period, a one-step delay, as the kernel does)")
+    if eff == "observer" and loops["x"].m == 2 and not loops["x"].measvel:
+        notes.append("observer measures position and velocity but sensors.neighbor_velocity is false: the velocity channel sees 0 (the simulator refuses this combination)")
+    notes.append("the reference r(t) does not affect stability")
+    out: dict[str, Any] = {
+        "law": sc.controller.law,
+        "feedforward_mode": sc.feedforward.mode,
+        "effective_feedforward": eff,
+        "control_period_s": T,
+        "stable": all(per[a]["stable"] for a in axes),
+        "continuous_stable": all(per[a]["continuous_stable"] for a in axes),
+        "max_real_part": max_re,
+        "spectral_radius": rho,
+        "discrete_rate_per_s": _f(math.log(rho) / T) if rho > 0 else None,
+        "slowest_mode_time_constant_s": (-1.0 / max_re) if max_re < 0 else None,
+        "doubling_time_s": (math.log(2.0) / max_re) if max_re > 0 else None,
+        "worst_axis": worst,
+        "eigenvalues": _clist(ec_all[:MAX_LISTED_EIGENVALUES]),
+        "n_eigenvalues": int(ec_all.size),
+        "eigenvalues_truncated": bool(ec_all.size > MAX_LISTED_EIGENVALUES),
+        "per_axis": {a: {k: v for k, v in per[a].items() if not k.startswith("_")} for a in axes},
+        "method": "modal decomposition over the eigenvalues mu of G-bar (exact: W = I - G-bar is diagonalizable, Prop. 2)",
+        "notes": notes,
+    }
+    if detail:
+        omega, amp, how = _dominant_frequency(built)
+        hor = [a for a in axes if a != "z"]
+        pfe: dict[str, Any] = {"omega_rad_s": omega, "amplitude_m": amp, "frequency_source": how, "model": "continuous",
+                               "axes": hor}
+        nz: dict[str, Any] = {"input": "unit-intensity white noise on each agent's measured position (one horizontal axis)",
+                              "output": "formation error X_i - r - d_i0 of all agents", "model": "continuous"}
+        if all(per[a]["continuous_stable"] for a in hor):
+            gains = np.max([np.abs(_freq_response(loops[a], topo, omega)) for a in hor], axis=0)
+            pfe.update(gain_per_agent=[float(v) for v in gains], per_agent_m=[float(v) for v in gains * amp],
+                       max_m=float(np.max(gains) * amp))
+            hs = [_h2(loops[a], built) for a in hor]
+            if any(h is None for h in hs):
+                nz.update(total=None, per_agent_max=None, reason=f"more than {MAX_H2_STATES} states: dense Lyapunov equation skipped")
+            else:
+                nz.update(total=max(h[0] for h in hs), per_agent_max=max(h[1] for h in hs),
+                          note="H2 norm (RMS error for unit intensity); sampled noise of std sigma at period T has intensity about sigma^2 T")
+        else:
+            pfe.update(gain_per_agent=None, per_agent_m=None, max_m=None,
+                       reason="the continuous horizontal network is unstable: no steady state")
+            nz.update(total=None, per_agent_max=None, reason="the continuous horizontal network is unstable")
+        out["_pfe"] = pfe
+        out["_noise"] = nz
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# agent and observer poles
+# --------------------------------------------------------------------------------------
+def _agent_poles(sc: Scenario) -> dict[str, Any]:
+    c = sc.controller
+    out: dict[str, Any] = {"law": c.law}
+    if c.law == "cascaded":
+        cg = c.cascaded.build()
+        out["linearization"] = "about hover; outer PD assumes a perfect attitude loop; the full chain is outer PD + attitude PD + Xdd = g theta"
+        out["outer_pd"] = _poly_entry([1.0, cg.kd, cg.kp])
+        names = ("roll", "pitch", "yaw")
+        out["attitude"] = {names[j]: _poly_entry([1.0, cg.kd_att[j], cg.kp_att[j]]) for j in range(3)}
+        for axis in ("x", "y"):
+            kfb, _, _ = _axis_gains(sc, axis)
+            out[axis] = _gain_entry(kfb)
+            out[axis]["description"] = "full linearized cascaded chain s^4 + kd_att s^3 + kp_att s^2 + kp_att kd s + kp_att kp"
+        out["z"] = _gain_entry(cg.kz)
+        out["yaw"] = out["attitude"]["yaw"]
+    else:
+        g: FlatnessGains = c.gains.build()
+        out["linearization"] = ("(16)-(18); the exact law (14)-(15) linearizes about hover to the same chains"
+                                if c.law == "exact" else "(16)-(18)")
+        out["x"] = _gain_entry(g.kx)
+        out["y"] = _gain_entry(g.ky)
+        out["z"] = _gain_entry(g.kz)
+        out["yaw"] = _gain_entry(g.kpsi)
+    return out
+
+
+def _observer_poles(sc: Scenario, L: np.ndarray, th1: dict[str, Any] | None) -> dict[str, Any]:
+    measured = sc.observer.measured
+    Ao, _ = obs.error_matrices(L, measured)
+    ev = _sort_slowest(np.linalg.eigvals(Ao)) if th1 is None else _sort_slowest(np.asarray(th1["eigenvalues"]))
+    slow = float(np.max(ev.real))
+    gamma = float(th1["gamma"]) if th1 is not None else -slow
+    T = float(sc.sim.control_period)
+    Ad, _ = obs.discretize(L, measured, T, sc.observer.discretization)
+    rd = float(np.max(np.abs(np.linalg.eigvals(Ad))))
+    return {
+        "gains": sc.observer.gains,
+        "measured": measured,
+        "L": L.tolist(),
+        "poles": _clist(ev),
+        "hurwitz": bool(slow < 0),
+        "slowest_real_part": slow,
+        "gamma": gamma,
+        "theorem1_gamma_gt_1": bool(gamma > 1.0),
+        "discretization": sc.observer.discretization,
+        "control_period_s": T,
+        "discrete_spectral_radius": rd,
+        "discrete_stable": bool(rd < 1.0),
+        "used": _effective_ff(sc) == "observer",
+    }
+
+
+# --------------------------------------------------------------------------------------
+# bounds (Theorems 1 and 2)
+# --------------------------------------------------------------------------------------
+def _rho_from_reference(built: BuiltScenario) -> float:
+    sim = built.scenario.sim
+    n = max(2, min(200001, int(round(sim.duration / sim.control_period)) + 1))
+    t = np.linspace(0.0, sim.duration, n)
+    r5 = built.reference.evaluate(t, order=5)[:, 5, :2]
+    return float(np.max(np.abs(r5)))
+
+
+def _x0_norm(built: BuiltScenario) -> float:
+    """Initial observing-error norm ||z(0) - x^d(0)|| (max over agents and X, Y)."""
+    sc = built.scenario
+    topo = built.topology
+    ref0 = built.reference.evaluate(np.array(0.0), order=4)  # (5, 4)
+    x0 = built.x0
+    off = built.offsets
+    lead = topo.is_leader.astype(float)
+    worst = 0.0
+    for i in range(built.n_agents):
+        nb = topo.neighbors(i)
+        den = len(nb) + lead[i]
+        for a in range(2):
+            gp = (sum(x0[j, a] + off[i, a] - off[j, a] for j in nb) + lead[i] * (ref0[0, a] + off[i, a])) / den
+            gv = (sum(x0[j, 3 + a] for j in nb) + lead[i] * ref0[1, a]) / den
+            truth = np.array([gp, gv, lead[i] * ref0[2, a] / den, lead[i] * ref0[3, a] / den, lead[i] * ref0[4, a] / den])
+            z0 = np.zeros(5)
+            if sc.observer.init == "measurement":
+                z0[0] = gp
+                z0[1] = gv if sc.sensors.neighbor_velocity else 0.0
+            worst = max(worst, float(np.linalg.norm(z0 - truth)))
+    return worst
+
+
+@functools.lru_cache(maxsize=128)
+def _theorem1_cached(Lb: bytes, shape: tuple[int, int], measured: str, rho: float, x0: float, beta: float | None) -> dict[str, Any]:
+    L = np.frombuffer(Lb, dtype=float).reshape(shape)
+    return obs.theorem1_bounds(L, measured, rho, x0, beta)
+
+
+def _theorem1(L: np.ndarray, measured: str, rho: float, x0: float, beta: float | None = None) -> dict[str, Any]:
+    Lc = np.ascontiguousarray(L, dtype=float)
+    return _theorem1_cached(Lc.tobytes(), Lc.shape, measured, float(rho), float(x0), beta)
+
+
+def _bounds(sc: Scenario, built: BuiltScenario, L: np.ndarray) -> tuple[dict[str, Any], dict[str, Any]]:
+    notes: list[str] = []
+    rho = _rho_from_reference(built)
+    x0n = _x0_norm(built)
+    notes.append(
+        "rho = max over t in [0, sim.duration] of |r_X^(5)|, |r_Y^(5)| sampled at the control period: a LOWER bound "
+        "for the guidance vectors, which also carry the neighbours' closed-loop motion (NOTES open question); "
+        "followers' X^d is not bounded from outside"
+    )
+    notes.append(
+        "||x_tilde(0)||: the observer's initial estimate (observer.init) against the guidance vector at t = 0 built "
+        "from the initial positions (neighbours at rest and level; leaders add r's derivatives / (|N_i| + 1)), max over agents and X, Y"
+    )
+    measured = sc.observer.measured
+    th1 = _theorem1(L, measured, rho, x0n, None if rho > 0 else 1.0)
+    gamma = float(th1["gamma"])
+    t1 = {
+        "rho": rho,
+        "x0_norm": x0n,
+        "gamma": gamma,
+        "condition_gamma_gt_1": bool(th1["condition_gamma_gt_1"]),
+        "lambda_lo": float(th1["lambda_lo"]),
+        "lambda_hi": float(th1["lambda_hi"]),
+        "beta_min": _f(th1["beta_min"]),
+        "beta": _f(th1["beta"]),
+        "ultimate_radius_x": _f(th1["ultimate_radius_x"]),
+        "diagonalizable": bool(th1["diagonalizable"]),
+        "notes": list(th1["notes"]),
+    }
+    out: dict[str, Any] = {"theorem1": t1}
+    if not th1["condition_gamma_gt_1"]:
+        out["T_converge_s"] = None
+        out["T_converge_reason"] = f"Theorem 1 needs gamma > 1 (slowest observer pole at Re <= -gamma); here gamma = {gamma:.6g}"
+    elif rho == 0.0:
+        out["T_converge_s"] = None
+        out["T_converge_reason"] = (
+            "rho = 0 (the reference has no 5th derivative): the observing error converges asymptotically and (22) "
+            "gives T = ||x_tilde(0)|| lambda_hi / ((gamma - 1) beta lambda_lo) for every beta > 0"
+        )
+    else:
+        out["T_converge_s"] = _f(th1["T_converge"])
+        out["T_converge_reason"] = None
+        notes.append("beta = 2 beta_min (the default of observer.theorem1_bounds); then (22) reduces to T = ||x_tilde(0)|| / rho")
+    # Theorem 2, eq. (35)
+    t2: dict[str, Any] = {}
+    reason = None
+    if sc.controller.law == "cascaded":
+        reason = "Theorem 2 is about the flatness law (33); the scenario uses the cascaded baseline"
+        out["theorem2"] = t2
+    else:
+        k = np.asarray(sc.controller.gains.build().kx, dtype=float)
+        Ac = np.zeros((4, 4))
+        Ac[:3, 1:] = np.eye(3)
+        Ac[3] = -k  # eq. (36)
+        ev = np.linalg.eigvals(Ac)
+        kappa = np.array([0.0, k[1], k[2], k[3], 1.0])
+        kbar = float(np.linalg.norm(kappa))
+        t2.update(A_c=Ac.tolist(), A_c_eigenvalues=_clist(_sort_slowest(ev)), A_c_hurwitz=bool(np.all(ev.real < 0)),
+                  kappa=kappa.tolist(), kappa_bar=kbar, lambda_min_Q=1.0, Q="identity")
+        if not np.all(ev.real < 0):
+            reason = f"A_c (36) is not Hurwitz (max Re eig = {float(np.max(ev.real)):.6g}): no Lyapunov matrix P exists"
+        elif not th1["condition_gamma_gt_1"]:
+            reason = f"Theorem 1 does not hold (gamma = {gamma:.6g} <= 1), so there is no observer-error bound beta"
+        else:
+            P = scipy.linalg.solve_continuous_lyapunov(Ac.T, -np.eye(4))  # A_c^T P + P A_c = -Q
+            P = 0.5 * (P + P.T)
+            lmax = float(np.max(np.linalg.eigvalsh(P)))
+            t2.update(P=P.tolist(), lambda_max_P=lmax)
+            if rho == 0.0:
+                t2.update(beta=0.0, radius=0.0)
+                notes.append("rho = 0: beta can be taken arbitrarily small, so the invariant set (35) shrinks to the origin")
+            else:
+                beta = float(th1["beta"])
+                t2.update(beta=beta, radius=2.0 * kbar * beta * lmax / 1.0,
+                          radius_at_beta_min=2.0 * kbar * float(th1["beta_min"]) * lmax / 1.0)
+            notes.append(
+                "(35) bounds the guidance tracking error e_X = [X - X^d, ..] of each agent; by (32) the formation error "
+                "is at most ||G-bar^-1||_2 times the stacked guidance error"
+            )
+        if _effective_ff(sc) != "observer":
+            notes.append(f"Theorem 2 is for observer feedforward (33); the scenario's feedforward mode is {sc.feedforward.mode!r}")
+        out["theorem2"] = t2
+    out["invariant_radius"] = _f(t2.get("radius")) if reason is None else None
+    out["invariant_radius_reason"] = reason
+    out["notes"] = notes
+    return out, th1
+
+
+# --------------------------------------------------------------------------------------
+# public API
+# --------------------------------------------------------------------------------------
+def _check_scenario(scenario: Any) -> Scenario:
+    if not isinstance(scenario, Scenario):
+        raise ParameterError(f"scenario = {type(scenario).__name__} must be a flatform.Scenario (e.g. presets.get_scenario(name))")
+    return scenario
+
+
+def _same_axes(sc: Scenario) -> bool:
+    return _axis_gains(sc, "x") == _axis_gains(sc, "y")
+
+
+def _warnings(sc: Scenario, ap: dict[str, Any], op: dict[str, Any], net: dict[str, Any], gbar_min: float) -> list[str]:
+    w: list[str] = []
+    law = sc.controller.law
+    if law == "cascaded":
+        if not ap["outer_pd"]["hurwitz"]:
+            w.append(f"cascaded outer PD loop s^2 + kd s + kp is not Hurwitz (poles {ap['outer_pd']['poles']})")
+        for name, ent in ap["attitude"].items():
+            if not ent["hurwitz"]:
+                w.append(f"cascaded {name} attitude loop is not Hurwitz (poles {ent['poles']})")
+    for key, label in (("x", "X"), ("y", "Y"), ("z", "Z"), ("yaw", "yaw")):
+        ent = ap[key]
+        if not ent["hurwitz"]:
+            what = "linearized cascaded chain" if law == "cascaded" and key in ("x", "y") else "gains"
+            pr = ", ".join(f"{a:+.5g}{b:+.5g}j" for a, b in ent["poles"])
+            w.append(f"{label} {what} not Hurwitz: single-agent poles {pr} (max Re {ent['max_real_part']:+.5g} 1/s)")
+    if op["used"]:
+        if not op["hurwitz"]:
+            w.append(f"observer A - L C is not Hurwitz (slowest Re {op['slowest_real_part']:+.5g} 1/s): the estimates diverge")
+        if not op["theorem1_gamma_gt_1"]:
+            w.append(
+                f"observer gamma = {op['gamma']:.4g} <= 1: Theorem 1's condition (slowest pole at Re <= -gamma, gamma > 1) "
+                f"fails, so no finite-time bound (22) holds"
+            )
+        if not op["discrete_stable"]:
+            w.append(
+                f"discrete observer update ({op['discretization']}, T = {op['control_period_s']:g} s) is unstable: "
+                f"spectral radius {op['discrete_spectral_radius']:.6g} >= 1"
+            )
+        if sc.observer.measured == "position-velocity" and not sc.sensors.neighbor_velocity:
+            w.append("observer.measured = 'position-velocity' but sensors.neighbor_velocity is false")
+    if not net["stable"]:
+        w.append(
+            f"networked closed loop predicted UNSTABLE (sampled-data spectral radius {net['spectral_radius']:.6g} at "
+            f"T = {net['control_period_s']:g} s, continuous max Re {net['max_real_part']:+.5g} 1/s; "
+            f"law {law}, feedforward {net['effective_feedforward']}, axis {net['axis'].upper()})"
+        )
+    elif not net["continuous_stable"]:
+        w.append(f"continuous-time network model is unstable (max Re {net['max_real_part']:+.5g}) although the sampled loop is not")
+    if net["stable"] and net["continuous_stable"] and net["slowest_mode_time_constant_s"] is not None:
+        tau = net["slowest_mode_time_constant_s"]
+        if tau > sc.sim.duration:
+            w.append(f"slowest network mode has time constant {tau:.4g} s, longer than sim.duration = {sc.sim.duration:g} s")
+    if gbar_min < 1e-9:
+        w.append("G-bar is (nearly) singular: the formation error is not determined by the guidance error (eq. 32)")
+    return w
+
+
+def _analyze(sc: Scenario, detail: bool, bounds: bool) -> dict[str, Any]:
+    built = sc.build()
+    topo = built.topology
+    L = _observer_gain(sc)
+    ap = _agent_poles(sc)
+    bnd, th1 = (None, None)
+    if bounds:
+        bnd, th1 = _bounds(sc, built, L)
+    op = _observer_poles(sc, L, th1)
+    axes = ["x"] if _same_axes(sc) else ["x", "y"]
+    nets = {a: _network(sc, built, a, L, detail) for a in axes}
+    worst = max(axes, key=lambda a: (nets[a]["spectral_radius"], nets[a]["max_real_part"]))
+    net = nets[worst]
+    mu = topo.normalized_eigenvalues()
+    res: dict[str, Any] = {
+        "scenario": sc.name,
+        "agent_poles": ap,
+        "observer_poles": op,
+        "gbar_eigenvalues": [float(v) for v in mu],
+        "guidance_gain_bound": float(topo.guidance_gain_bound()),
+        "network": {k: v for k, v in net.items() if not k.startswith("_")},
+    }
+    if len(axes) > 1:
+        res["network"]["per_axis"] = {
+            a: {k: nets[a][k] for k in ("max_real_part", "spectral_radius", "stable", "slowest_mode_time_constant_s")} for a in axes
+        }
+    res["warnings"] = _warnings(sc, ap, op, net, float(np.min(np.abs(mu))))
+    if detail:
+        pfe = [nets[a]["_pfe"] for a in axes]
+        nz = [nets[a]["_noise"] for a in axes]
+        pf = pfe[axes.index(worst)]
+        vals = [p["max_m"] for p in pfe]
+        res["predicted_formation_error"] = None if any(v is None for v in vals) else float(max(vals))
+        res["predicted_formation_error_detail"] = pf
+        nvals = [z.get("total") for z in nz]
+        res["noise_gain"] = None if any(v is None for v in nvals) else float(max(nvals))
+        res["noise_gain_detail"] = nz[axes.index(worst)]
+    if bounds:
+        res["bounds"] = bnd
+    notes = [
+        "all numbers are for the linearization about hover; actuator limits, saturations (33)-(34) and the tilt nonlinearity are not modelled",
+        "stable = sampled-data loop at sim.control_period (spectral radius < 1); max_real_part is the continuous model's",
+    ]
+    res["notes"] = notes
+    return _jsonify(res)
+
+
+def analyze(scenario: Scenario, *, bounds: bool = True) -> dict[str, Any]:
+    """Stability and convergence analysis of a scenario (linearized about hover).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The configuration to analyse.
+    bounds : bool, optional
+        Also evaluate Theorem 1's T_converge (22) and Theorem 2's invariant radius (35)
+        (an exact Jordan form with sympy for defective observers; default True).
+
+    Returns
+    -------
+    dict
+        JSON-serializable (complex numbers as ``[re, im]``, non-finite values as None):
+
+        ``agent_poles``
+            single-agent X, Y, Z, yaw poles under (16)-(18) (``hurwitz`` each); for the
+            cascaded law also ``outer_pd``, ``attitude`` and the full linearized chain as
+            ``x`` / ``y``.
+        ``observer_poles``
+            ``eig(A - L C)``, ``slowest_real_part``, ``gamma``, ``theorem1_gamma_gt_1``,
+            ``discrete_spectral_radius`` of ``Ad`` at the control period.
+        ``gbar_eigenvalues``, ``guidance_gain_bound``
+            eigenvalues of G-bar and ``||G-bar^-1||_2`` (eq. 32).
+        ``network``
+            the team's linearized loop: ``max_real_part`` (continuous, 1/s),
+            ``spectral_radius`` (sampled-data), ``stable`` (sampled-data),
+            ``slowest_mode_time_constant_s``, ``eigenvalues`` (20 slowest), ``per_mode``.
+        ``predicted_formation_error``
+            steady-state formation-error amplitude (m, max over agents) at the reference's
+            dominant frequency, continuous model; details in ``..._detail``.
+        ``noise_gain``
+            H2 norm from unit white noise on the measured positions to the formation error
+            (continuous model); None if unstable.
+        ``bounds``
+            ``T_converge_s`` (22) and ``invariant_radius`` (35) or None with a reason, and
+            the numbers used.
+        ``warnings``, ``notes``
+            lists of strings.
+    """
+    sc = _check_scenario(scenario)
+    return _analyze(sc, detail=True, bounds=bounds)
+
+
+def stability_warnings(scenario: Scenario) -> list[str]:
+    """``analyze(scenario)["warnings"]`` without the costly parts; never raises.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
+    -------
+    list of str
+        Human-readable warnings (empty when the configuration looks fine or cannot be analysed).
+    """
+    try:
+        return list(_analyze(_check_scenario(scenario), detail=False, bounds=False)["warnings"])
+    except Exception:  # the simulator imports this: never fail a run because of the analysis
+        return []
+
+
+# --------------------------------------------------------------------------------------
+# text summary
+# --------------------------------------------------------------------------------------
+def _fmt_c(z: Sequence[float]) -> str:
+    a, b = z
+    return f"{a:+.4g}" if abs(b) < 1e-12 else f"{a:+.4g}{b:+.4g}j"
+
+
+def _fmt_num(x: Any, spec: str = ".4g", unit: str = "") -> str:
+    if x is None:
+        return "n/a"
+    return f"{x:{spec}}{unit}"
+
+
+def format_summary(result: dict[str, Any]) -> str:
+    """Readable multi-line summary of an :func:`analyze` result.
+
+    Parameters
+    ----------
+    result : dict
+        The output of :func:`analyze`.
+
+    Returns
+    -------
+    str
+    """
+    if not isinstance(result, dict) or "network" not in result:
+        raise ParameterError("result must be the dict returned by flatform.analysis.analyze")
+    lines: list[str] = []
+    net = result["network"]
+    verdict = "STABLE" if net.get("stable") else "UNSTABLE"
+    lines.append(f"Scenario {result.get('scenario', '?')}: networked loop {verdict}")
+    ap = result["agent_poles"]
+    lines.append(f"  law {ap['law']}: {ap.get('linearization', '')}")
+    for key in ("x", "y", "z", "yaw"):
+        ent = ap.get(key)
+        if ent:
+            flag = "Hurwitz" if ent["hurwitz"] else "NOT Hurwitz"
+            lines.append(f"    {key:>3} poles: {', '.join(_fmt_c(p) for p in ent['poles'])}  [{flag}]")
+    if "outer_pd" in ap:
+        lines.append(f"    outer PD poles: {', '.join(_fmt_c(p) for p in ap['outer_pd']['poles'])}")
+        for name, ent in ap["attitude"].items():
+            lines.append(f"    {name} attitude poles: {', '.join(_fmt_c(p) for p in ent['poles'])}")
+    op = result["observer_poles"]
+    lines.append(
+        f"  observer ({op['gains']}, {op['measured']}{'' if op['used'] else ', not used'}): poles "
+        f"{', '.join(_fmt_c(p) for p in op['poles'])}; gamma = {op['gamma']:.4g} "
+        f"({'>' if op['theorem1_gamma_gt_1'] else '<='} 1); discrete radius {op['discrete_spectral_radius']:.6f}"
+    )
+    lines.append(
+        "  G-bar eigenvalues: " + ", ".join(f"{v:.4g}" for v in result["gbar_eigenvalues"][:12])
+        + (" ..." if len(result["gbar_eigenvalues"]) > 12 else "")
+        + f"; ||G-bar^-1||_2 = {result['guidance_gain_bound']:.4g}"
+    )
+    lines.append(
+        f"  network ({net['effective_feedforward']} feedforward, {net['n_states']} states): max Re = "
+        f"{net['max_real_part']:+.5g} 1/s, sampled spectral radius = {net['spectral_radius']:.6f} at T = {net['control_period_s']:g} s"
+    )
+    if net.get("slowest_mode_time_constant_s") is not None:
+        lines.append(f"    slowest mode time constant {net['slowest_mode_time_constant_s']:.4g} s")
+    if net.get("doubling_time_s") is not None:
+        lines.append(f"    error doubling time {net['doubling_time_s']:.4g} s")
+    lines.append("    slowest eigenvalues: " + ", ".join(_fmt_c(p) for p in net["eigenvalues"][:6]))
+    if "predicted_formation_error" in result:
+        d = result.get("predicted_formation_error_detail") or {}
+        lines.append(
+            f"  predicted steady formation error: {_fmt_num(result['predicted_formation_error'], '.4g', ' m')} "
+            f"(omega = {_fmt_num(d.get('omega_rad_s'))} rad/s, amplitude {_fmt_num(d.get('amplitude_m'))} m)"
+        )
+        lines.append(f"  noise gain (H2, position noise -> formation error): {_fmt_num(result.get('noise_gain'))}")
+    b = result.get("bounds")
+    if b:
+        lines.append(
+            f"  Theorem 1 T_converge: {_fmt_num(b.get('T_converge_s'), '.4g', ' s')}"
+            + (f" ({b['T_converge_reason']})" if b.get("T_converge_reason") else "")
+        )
+        lines.append(
+            f"  Theorem 2 invariant radius (35): {_fmt_num(b.get('invariant_radius'))}"
+            + (f" ({b['invariant_radius_reason']})" if b.get("invariant_radius_reason") else "")
+        )
+    ws = result.get("warnings") or []
+    if ws:
+        lines.append("  warnings:")
+        lines.extend(f"    - {w}" for w in ws)
+    else:
+        lines.append("  no warnings")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------
+# design search (issue 4)
+# --------------------------------------------------------------------------------------
+def _positive_list(name: str, values: Any) -> list[float]:
+    try:
+        vals = [float(v) for v in values]
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name} = {values!r} must be a sequence of bandwidths (rad/s)") from None
+    if not vals:
+        raise ParameterError(f"{name} is empty; give at least one bandwidth (rad/s)")
+    for k, v in enumerate(vals):
+        if not math.isfinite(v) or v <= 0:
+            raise ParameterError(f"{name}[{k}] = {v!r} must be a finite bandwidth > 0 (rad/s)")
+    return vals
+
+
+def design_search(
+    scenario: Scenario,
+    controller_bandwidths: Sequence[float],
+    observer_bandwidths: Sequence[float],
+    ff_modes: Sequence[str] = ("none", "observer"),
+    top: int = 10,
+) -> list[dict[str, Any]]:
+    """Grid search over flatness-controller and observer bandwidths and feedforward modes.
+
+    Each candidate is ``scenario.with_overrides`` of ``controller.gains.preset =
+    "bandwidth"``, ``controller.gains.bandwidth``, ``observer.gains = "bandwidth"``,
+    ``observer.bandwidth`` and ``feedforward.mode`` (plus ``controller.law =
+    "small-angle"`` if the scenario uses the cascaded baseline). Modes that do not use the
+    observer ("none", "ideal") are evaluated once per controller bandwidth. Only
+    configurations whose sampled-data network is stable (and whose continuous model is
+    stable) are kept; they are ranked by ``predicted_formation_error`` then ``noise_gain``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Base configuration (graph, reference, control period...).
+    controller_bandwidths : sequence of float
+        X/Y chain bandwidths (rad/s): all four poles at ``-omega``.
+    observer_bandwidths : sequence of float
+        Observer bandwidths (rad/s): all five poles at ``-omega``.
+    ff_modes : sequence of str
+        Feedforward modes among "none", "observer", "observer-saturated", "ideal".
+    top : int
+        Number of configurations returned.
+
+    Returns
+    -------
+    list of dict
+        Best first: ``rank``, ``overrides`` (dotted paths), ``controller_bandwidth``,
+        ``observer_bandwidth`` (None for modes without observer), ``ff_mode``, ``stable``,
+        ``max_real_part``, ``spectral_radius``, ``slowest_mode_time_constant_s``,
+        ``predicted_formation_error`` (m), ``noise_gain``, ``warnings``.
+    """
+    sc = _check_scenario(scenario)
+    cbs = _positive_list("controller_bandwidths", controller_bandwidths)
+    obs_bw = _positive_list("observer_bandwidths", observer_bandwidths)
+    modes = list(ff_modes)
+    if not modes:
+        raise ParameterError("ff_modes is empty; give e.g. ('none', 'observer')")
+    for k, m in enumerate(modes):
+        if m not in _FF_MODES:
+            raise ParameterError(f"ff_modes[{k}] = {m!r} is unknown; use one of {_FF_MODES}")
+    if isinstance(top, bool) or not isinstance(top, (int, np.integer)) or top < 1:
+        raise ParameterError(f"top = {top!r} must be a positive integer")
+    rows: list[dict[str, Any]] = []
+    for cb in cbs:
+        for mode in dict.fromkeys(modes):
+            uses_obs = mode in ("observer", "observer-saturated")
+            for ob in (obs_bw if uses_obs else [None]):
+                ov: dict[str, Any] = {"controller.gains.preset": "bandwidth", "controller.gains.bandwidth": cb,
+                                      "feedforward.mode": mode}
+                if sc.controller.law == "cascaded":
+                    ov["controller.law"] = "small-angle"
+                if ob is not None:
+                    ov["observer.gains"] = "bandwidth"
+                    ov["observer.bandwidth"] = ob
+                try:
+                    var = sc.with_overrides(ov)
+                    r = _analyze(var, detail=True, bounds=False)
+                except (FlatformError, ValueError):
+                    continue
+                net = r["network"]
+                if not (net["stable"] and net["continuous_stable"]) or r["predicted_formation_error"] is None:
+                    continue
+                rows.append({
+                    "overrides": ov,
+                    "controller_bandwidth": cb,
+                    "observer_bandwidth": ob,
+                    "ff_mode": mode,
+                    "stable": True,
+                    "max_real_part": net["max_real_part"],
+                    "spectral_radius": net["spectral_radius"],
+                    "slowest_mode_time_constant_s": net["slowest_mode_time_constant_s"],
+                    "predicted_formation_error": r["predicted_formation_error"],
+                    "noise_gain": r["noise_gain"],
+                    "warnings": r["warnings"],
+                })
+    rows.sort(key=lambda d: (d["predicted_formation_error"], math.inf if d["noise_gain"] is None else d["noise_gain"]))
+    out = rows[: int(top)]
+    for k, d in enumerate(out, 1):
+        d["rank"] = k
+    return _jsonify(out)
