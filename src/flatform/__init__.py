@@ -25,6 +25,7 @@ from .observer import ExtendedObserver
 from .reference import Reference
 from .results import Result
 from .scenario import Scenario
+from .scenario_io import load_scenario
 from .sim import ExitStatus, Simulator, simulate, simulate_batch
 from .vehicle import QuadrotorParams, quadrotor_dynamics
 
@@ -52,6 +53,7 @@ __all__ = [
     "Topology",
     "TrajectoryError",
     "UnstableConfigurationWarning",
+    "load_scenario",
     "quadrotor_dynamics",
     "simulate",
     "simulate_batch",

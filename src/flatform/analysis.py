@@ -20,10 +20,19 @@ eq. (30) in error coordinates ``e_i = X_i - r - d_i0`` is ``X^d - r - d = W e`` 
 ``W = (G^D + G^L)^{-1} G^A = I - G-bar``, and ``gv = W e' + r'`` when neighbours'
 velocities are measured.
 
+The altitude loop (10) is the same construction with a 2-integrator chain
+(``Z'' = Z''d - k2Z (Z' - Z'd) - k1Z (Z - Z^d)``): Z^d also comes from the guidance (30)
+in the simulator, so it is a third networked axis and is analysed too.
+
 Feedforward modes: ``none``; ``observer`` / ``observer-saturated`` (the estimate of eq.
 (20) before its update, saturations (33)-(34) taken as inactive); ``ideal`` (the
-neighbours' true derivatives; in the sampled model the 4th derivative comes from the
+neighbours' true derivatives; in the sampled model the top derivative comes from the
 input they held over the previous period, as in the compiled kernel).
+
+Two models: continuous (observer ``z' = A z - L (C z - y)``) and the sampled-data loop at
+the control period (exact ZOH of the held command, the scenario's ``Ad, Bd``). The tests
+show the sampled one reproduces the compiled simulator step by step; stability is
+decided on it.
 
 Since every agent has the same linear loop and the coupling is through ``W``, which is
 similar to a symmetric matrix (Prop. 2), the network is block-diagonalized by ``W``'s
@@ -289,6 +298,8 @@ def _assemble(loc: dict[str, np.ndarray], W: np.ndarray, b: np.ndarray) -> dict[
     """
     n = W.shape[0]
     nx = int(loc["nx"])
+    if n == 1:
+        return _assemble_mode(loc, float(W[0, 0]), float(np.asarray(b).reshape(-1)[0]))
     In = np.eye(n)
     I5 = np.eye(5)
     k = np.kron
@@ -314,6 +325,26 @@ def _assemble(loc: dict[str, np.ndarray], W: np.ndarray, b: np.ndarray) -> dict[
     D_r = np.zeros((n, 5))
     D_r[:, 0] = -1.0
     return {"A": A, "B_r": B_r, "B_w": B_w, "C": C, "D_r": D_r}
+
+
+def _assemble_mode(loc: dict[str, np.ndarray], w: float, b: float) -> dict[str, np.ndarray]:
+    """:func:`_assemble` for one agent / one mode (W = [[w]]), without Kronecker products."""
+    nx = int(loc["nx"])
+    Kx, Ks, Kw = loc["Kx"], loc["Ks"], float(loc["Kw"][0, 0])
+    M, N = loc["Msig"], loc["Nsig"]
+    Ax, Bu, Es = loc["Ax"], loc["Bu"], loc["Es"]
+    e0 = np.zeros((5, 1))
+    e0[0, 0] = 1.0
+    q = 1.0 / (1.0 - w * (Ks @ N).item())
+    Ux = q * (Kx + w * (Ks @ M))
+    Ur = q * b * Ks
+    Uw = q * (w * (Ks @ e0).item() + Kw) * np.ones((1, 1))
+    A = Ax + Bu @ Ux + w * (Es @ (M + N @ Ux))
+    B_r = Bu @ Ur + Es @ (w * (N @ Ur) + b * np.eye(5))
+    B_w = Bu @ Uw + Es @ (w * (N @ Uw) + w * e0)
+    C = np.zeros((1, nx))
+    C[0, 0] = 1.0
+    return {"A": A, "B_r": B_r, "B_w": B_w, "C": C, "D_r": np.array([[-1.0, 0.0, 0.0, 0.0, 0.0]])}
 
 
 def _coupling(topo: Topology) -> tuple[np.ndarray, np.ndarray]:
@@ -351,10 +382,6 @@ def _unique(w: np.ndarray, tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
             vals.append(float(v))
             counts.append(1)
     return np.array(vals), np.array(counts)
-
-
-def _mode_system(loop: _Loop, w: float, discrete: bool) -> dict[str, np.ndarray]:
-    return _assemble(_local(loop, discrete), np.array([[w]]), np.array([1.0]))
 
 
 def _state_names(loop: _Loop, discrete: bool, axis: str) -> list[str]:
@@ -414,9 +441,11 @@ def _network_modes(loop: _Loop, topo: Topology) -> dict[str, Any]:
     ev_c: list[complex] = []
     ev_d: list[complex] = []
     per_mode = []
+    loc_c, loc_d = _local(loop, False), _local(loop, True)
+    one = np.array([1.0])
     for wv, cnt in zip(vals, counts):
-        ec = np.linalg.eigvals(_mode_system(loop, wv, False)["A"])
-        ed = np.linalg.eigvals(_mode_system(loop, wv, True)["A"])
+        ec = np.linalg.eigvals(_assemble(loc_c, np.array([[wv]]), one)["A"])
+        ed = np.linalg.eigvals(_assemble(loc_d, np.array([[wv]]), one)["A"])
         ev_c.extend(list(ec) * int(cnt))
         ev_d.extend(list(ed) * int(cnt))
         per_mode.append({"mu": 1.0 - wv, "multiplicity": int(cnt), "max_real_part": float(np.max(ec.real)),
@@ -425,20 +454,25 @@ def _network_modes(loop: _Loop, topo: Topology) -> dict[str, Any]:
     return {"continuous": np.array(ev_c), "discrete": np.array(ev_d), "per_mode": per_mode}
 
 
-def _freq_response(loop: _Loop, topo: Topology, omega: float) -> np.ndarray:
-    """Complex gain r -> e_i at s = j omega (continuous model, modal form), shape (n,).
+def _freq_response(loop: _Loop, topo: Topology, omega: float, discrete: bool = False) -> np.ndarray:
+    """Complex gain r -> e_i for r = exp(j omega t), shape (n,), modal form.
 
-    With W = V diag(w) V^-1 the input b r decouples: e = V diag(H_m) V^-1 b r - r.
+    Continuous model at s = j omega; sampled-data model at z = exp(j omega T) (the error at
+    the sample instants, inputs r and its derivatives sampled). With W = V diag(w) V^-1 the
+    input b r decouples: e = V diag(H_m) V^-1 b r - r.
     """
     w, V, Vinv = _modes(topo)
     _, b = _coupling(topo)
     c = Vinv @ b
     s = 1j * omega
     svec = np.array([1.0, s, s**2, s**3, s**4])
+    if discrete:
+        s = complex(np.exp(s * loop.T))
     vals, _ = _unique(w)
     Hv = np.empty(vals.size, dtype=complex)
+    loc = _local(loop, discrete)
     for k, wv in enumerate(vals):
-        sysm = _mode_system(loop, wv, False)
+        sysm = _assemble(loc, np.array([[wv]]), np.array([1.0]))
         A, Br, C = sysm["A"], sysm["B_r"], sysm["C"]
         x = np.linalg.solve(s * np.eye(A.shape[0]) - A, Br @ svec)
         Hv[k] = complex((C @ x)[0])
@@ -571,24 +605,41 @@ def _network(sc: Scenario, built: BuiltScenario, L: np.ndarray, detail: bool) ->
     if detail:
         omega, amp, how = _dominant_frequency(built)
         hor = [a for a in axes if a != "z"]
+        hor_c = all(per[a]["continuous_stable"] for a in hor)
         pfe: dict[str, Any] = {"omega_rad_s": omega, "amplitude_m": amp, "frequency_source": how, "model": "continuous",
-                               "axes": hor}
+                               "axes": hor, "horizontal_max_m": None}
         nz: dict[str, Any] = {"input": "unit-intensity white noise on each agent's measured position (one horizontal axis)",
-                              "output": "formation error X_i - r - d_i0 of all agents", "model": "continuous"}
-        if all(per[a]["continuous_stable"] for a in hor):
+                              "output": "formation error X_i - r - d_i0 of all agents", "model": "continuous",
+                              "horizontal_total": None}
+        if hor_c:
             gains = np.max([np.abs(_freq_response(loops[a], topo, omega)) for a in hor], axis=0)
             pfe.update(gain_per_agent=[float(v) for v in gains], per_agent_m=[float(v) for v in gains * amp],
-                       max_m=float(np.max(gains) * amp))
+                       horizontal_max_m=float(np.max(gains) * amp))
             hs = [_h2(loops[a], built) for a in hor]
             if any(h is None for h in hs):
-                nz.update(total=None, per_agent_max=None, reason=f"more than {MAX_H2_STATES} states: dense Lyapunov equation skipped")
+                nz["reason"] = f"more than {MAX_H2_STATES} states: dense Lyapunov equation skipped"
             else:
-                nz.update(total=max(h[0] for h in hs), per_agent_max=max(h[1] for h in hs),
+                nz.update(horizontal_total=max(h[0] for h in hs), per_agent_max=max(h[1] for h in hs),
                           note="H2 norm (RMS error for unit intensity); sampled noise of std sigma at period T has intensity about sigma^2 T")
         else:
-            pfe.update(gain_per_agent=None, per_agent_m=None, max_m=None,
-                       reason="the continuous horizontal network is unstable: no steady state")
-            nz.update(total=None, per_agent_max=None, reason="the continuous horizontal network is unstable")
+            pfe.update(gain_per_agent=None, per_agent_m=None)
+        # the same from the sampled-data loop (error at the sample instants): more accurate for
+        # fast loops, where the Euler observer and the hold differ from the continuous model
+        pfe["sampled_horizontal_max_m"] = None
+        if all(per[a]["stable"] for a in hor):
+            gd = np.max([np.abs(_freq_response(loops[a], topo, omega, discrete=True)) for a in hor], axis=0)
+            pfe.update(sampled_per_agent_m=[float(v) for v in gd * amp], sampled_horizontal_max_m=float(np.max(gd) * amp))
+        pfe["sampled_max_m"] = pfe["sampled_horizontal_max_m"] if out["stable"] else None
+        # the team-level numbers need the whole (continuous) network stable, altitude included
+        pfe["max_m"] = pfe["horizontal_max_m"] if out["continuous_stable"] else None
+        nz["total"] = nz["horizontal_total"] if out["continuous_stable"] else None
+        if not out["continuous_stable"]:
+            why = ("the continuous horizontal network is unstable: no steady state" if not hor_c else
+                   "the altitude network is unstable: the horizontal steady state (horizontal_max_m) is not reached")
+            pfe["reason"] = why
+            nz.setdefault("reason", why)
+        elif not out["stable"]:
+            pfe["note"] = "the sampled-data loop is unstable although the continuous model is not: this steady state will not be reached"
         out["_pfe"] = pfe
         out["_noise"] = nz
     return out
@@ -623,12 +674,14 @@ def _agent_poles(sc: Scenario) -> dict[str, Any]:
     return out
 
 
-def _observer_poles(sc: Scenario, L: np.ndarray, th1: dict[str, Any] | None) -> dict[str, Any]:
+def _observer_poles(sc: Scenario, L: np.ndarray) -> dict[str, Any]:
+    """eig(A - L C) (numeric; repeated poles carry ~1e-4 relative error, the exact Jordan-form
+    value of gamma is in bounds.theorem1), gamma = -slowest real part, discrete radius."""
     measured = sc.observer.measured
     Ao, _ = obs.error_matrices(L, measured)
-    ev = _sort_slowest(np.linalg.eigvals(Ao)) if th1 is None else _sort_slowest(np.asarray(th1["eigenvalues"]))
+    ev = _sort_slowest(np.linalg.eigvals(Ao))
     slow = float(np.max(ev.real))
-    gamma = float(th1["gamma"]) if th1 is not None else -slow
+    gamma = -slow
     T = float(sc.sim.control_period)
     Ad, _ = obs.discretize(L, measured, T, sc.observer.discretization)
     rd = float(np.max(np.abs(np.linalg.eigvals(Ad))))
@@ -752,7 +805,7 @@ def _bounds(sc: Scenario, built: BuiltScenario, L: np.ndarray) -> tuple[dict[str
         ev = np.linalg.eigvals(Ac)
         kappa = np.array([0.0, k[1], k[2], k[3], 1.0])
         kbar = float(np.linalg.norm(kappa))
-        t2.update(A_c=Ac.tolist(), A_c_eigenvalues=_clist(_sort_slowest(ev)), A_c_hurwitz=bool(np.all(ev.real < 0)),
+        t2.update(axis="x", A_c=Ac.tolist(), A_c_eigenvalues=_clist(_sort_slowest(ev)), A_c_hurwitz=bool(np.all(ev.real < 0)),
                   kappa=kappa.tolist(), kappa_bar=kbar, lambda_min_Q=1.0, Q="identity")
         if not np.all(ev.real < 0):
             reason = f"A_c (36) is not Hurwitz (max Re eig = {float(np.max(ev.real)):.6g}): no Lyapunov matrix P exists"
@@ -796,6 +849,9 @@ def _same_axes(sc: Scenario) -> bool:
     return _axis_gains(sc, "x") == _axis_gains(sc, "y")
 
 
+_AXIS_LABEL = {"x": "X", "y": "Y", "z": "Z (altitude)"}
+
+
 def _warnings(sc: Scenario, ap: dict[str, Any], op: dict[str, Any], net: dict[str, Any], gbar_min: float) -> list[str]:
     w: list[str] = []
     law = sc.controller.law
@@ -809,7 +865,7 @@ def _warnings(sc: Scenario, ap: dict[str, Any], op: dict[str, Any], net: dict[st
         ent = ap[key]
         if not ent["hurwitz"]:
             what = "linearized cascaded chain" if law == "cascaded" and key in ("x", "y") else "gains"
-            pr = ", ".join(f"{a:+.5g}{b:+.5g}j" for a, b in ent["poles"])
+            pr = ", ".join(_fmt_c(p) for p in ent["poles"])
             w.append(f"{label} {what} not Hurwitz: single-agent poles {pr} (max Re {ent['max_real_part']:+.5g} 1/s)")
     if op["used"]:
         if not op["hurwitz"]:
@@ -826,18 +882,18 @@ def _warnings(sc: Scenario, ap: dict[str, Any], op: dict[str, Any], net: dict[st
             )
         if sc.observer.measured == "position-velocity" and not sc.sensors.neighbor_velocity:
             w.append("observer.measured = 'position-velocity' but sensors.neighbor_velocity is false")
-    if not net["stable"]:
-        w.append(
-            f"networked closed loop predicted UNSTABLE (sampled-data spectral radius {net['spectral_radius']:.6g} at "
-            f"T = {net['control_period_s']:g} s, continuous max Re {net['max_real_part']:+.5g} 1/s; "
-            f"law {law}, feedforward {net['effective_feedforward']}, axis {net['axis'].upper()})"
-        )
-    elif not net["continuous_stable"]:
-        w.append(f"continuous-time network model is unstable (max Re {net['max_real_part']:+.5g}) although the sampled loop is not")
-    if net["stable"] and net["continuous_stable"] and net["slowest_mode_time_constant_s"] is not None:
-        tau = net["slowest_mode_time_constant_s"]
-        if tau > sc.sim.duration:
-            w.append(f"slowest network mode has time constant {tau:.4g} s, longer than sim.duration = {sc.sim.duration:g} s")
+    for a, pa in net["per_axis"].items():
+        if not pa["stable"]:
+            w.append(
+                f"networked closed loop predicted UNSTABLE on {_AXIS_LABEL[a]}: sampled-data spectral radius "
+                f"{pa['spectral_radius']:.6g} at T = {net['control_period_s']:g} s (growth {pa['discrete_rate_per_s']:+.4g} 1/s), "
+                f"continuous max Re {pa['max_real_part']:+.5g} 1/s; law {law}, feedforward {net['effective_feedforward']}"
+            )
+        elif not pa["continuous_stable"]:
+            w.append(
+                f"continuous-time network model is unstable on {_AXIS_LABEL[a]} (max Re {pa['max_real_part']:+.5g} 1/s) "
+                f"although the sampled loop at T = {net['control_period_s']:g} s is stable"
+            )
     if gbar_min < 1e-9:
         w.append("G-bar is (nearly) singular: the formation error is not determined by the guidance error (eq. 32)")
     return w
@@ -851,42 +907,44 @@ def _analyze(sc: Scenario, detail: bool, bounds: bool) -> dict[str, Any]:
     bnd, th1 = (None, None)
     if bounds:
         bnd, th1 = _bounds(sc, built, L)
-    op = _observer_poles(sc, L, th1)
-    axes = ["x"] if _same_axes(sc) else ["x", "y"]
-    nets = {a: _network(sc, built, a, L, detail) for a in axes}
-    worst = max(axes, key=lambda a: (nets[a]["spectral_radius"], nets[a]["max_real_part"]))
-    net = nets[worst]
-    mu = topo.normalized_eigenvalues()
+    op = _observer_poles(sc, L)
+    net = _network(sc, built, L, detail)
+    if detail:
+        mu = topo.normalized_eigenvalues()
+        gbound: float | None = float(topo.guidance_gain_bound())
+    else:  # fast path (stability_warnings): the same eigenvalues, from the modal decomposition
+        mu = np.sort(1.0 - _modes(topo)[0])
+        gbound = None
     res: dict[str, Any] = {
         "scenario": sc.name,
         "agent_poles": ap,
         "observer_poles": op,
         "gbar_eigenvalues": [float(v) for v in mu],
-        "guidance_gain_bound": float(topo.guidance_gain_bound()),
+        "guidance_gain_bound": gbound,
         "network": {k: v for k, v in net.items() if not k.startswith("_")},
     }
-    if len(axes) > 1:
-        res["network"]["per_axis"] = {
-            a: {k: nets[a][k] for k in ("max_real_part", "spectral_radius", "stable", "slowest_mode_time_constant_s")} for a in axes
-        }
     res["warnings"] = _warnings(sc, ap, op, net, float(np.min(np.abs(mu))))
     if detail:
-        pfe = [nets[a]["_pfe"] for a in axes]
-        nz = [nets[a]["_noise"] for a in axes]
-        pf = pfe[axes.index(worst)]
-        vals = [p["max_m"] for p in pfe]
-        res["predicted_formation_error"] = None if any(v is None for v in vals) else float(max(vals))
+        pf, nz = net["_pfe"], net["_noise"]
+        res["predicted_formation_error"] = pf.get("max_m")
+        res["predicted_formation_error_sampled"] = pf.get("sampled_max_m")
         res["predicted_formation_error_detail"] = pf
-        nvals = [z.get("total") for z in nz]
-        res["noise_gain"] = None if any(v is None for v in nvals) else float(max(nvals))
-        res["noise_gain_detail"] = nz[axes.index(worst)]
+        res["noise_gain"] = nz.get("total")
+        res["noise_gain_detail"] = nz
     if bounds:
         res["bounds"] = bnd
-    notes = [
-        "all numbers are for the linearization about hover; actuator limits, saturations (33)-(34) and the tilt nonlinearity are not modelled",
-        "stable = sampled-data loop at sim.control_period (spectral radius < 1); max_real_part is the continuous model's",
+    res["notes"] = [
+        "all numbers are for the linearization about hover; actuator limits, saturations (33)-(34) and the tilt "
+        "nonlinearity are not modelled",
+        "network.stable = every axis' sampled-data loop at sim.control_period has spectral radius < 1; "
+        "network.max_real_part is the continuous model's (worst axis)",
     ]
-    res["notes"] = notes
+    tau = net["slowest_mode_time_constant_s"]
+    if net["stable"] and tau is not None and tau > sc.sim.duration:
+        res["notes"].append(
+            f"slow convergence: the slowest network mode has time constant {tau:.4g} s, longer than "
+            f"sim.duration = {sc.sim.duration:g} s"
+        )
     return _jsonify(res)
 
 
@@ -916,15 +974,22 @@ def analyze(scenario: Scenario, *, bounds: bool = True) -> dict[str, Any]:
         ``gbar_eigenvalues``, ``guidance_gain_bound``
             eigenvalues of G-bar and ``||G-bar^-1||_2`` (eq. 32).
         ``network``
-            the team's linearized loop: ``max_real_part`` (continuous, 1/s),
-            ``spectral_radius`` (sampled-data), ``stable`` (sampled-data),
-            ``slowest_mode_time_constant_s``, ``eigenvalues`` (20 slowest), ``per_mode``.
+            the team's linearized loop, worst over the axes: ``max_real_part``
+            (continuous, 1/s), ``spectral_radius`` (sampled-data), ``stable`` (every
+            axis' sampled-data loop), ``continuous_stable``, ``worst_axis``,
+            ``slowest_mode_time_constant_s``, ``eigenvalues`` (20 slowest) and
+            ``per_axis`` = {"x" (and "y" if its gains differ), "z"}: the same numbers per
+            axis with ``eigenvalues``, ``discrete_eigenvalues``, ``discrete_rate_per_s``
+            and ``per_mode`` (one entry per eigenvalue mu of G-bar). "z" is the altitude
+            loop (10), coupled through the same guidance (30).
         ``predicted_formation_error``
             steady-state formation-error amplitude (m, max over agents) at the reference's
-            dominant frequency, continuous model; details in ``..._detail``.
+            dominant frequency, continuous model (None unless every axis is stable);
+            ``predicted_formation_error_sampled``: the same from the sampled-data loop;
+            per-agent values and the horizontal-only numbers in ``..._detail``.
         ``noise_gain``
-            H2 norm from unit white noise on the measured positions to the formation error
-            (continuous model); None if unstable.
+            H2 norm from unit white noise on the measured positions (one horizontal axis)
+            to the formation error (continuous model); None if unstable.
         ``bounds``
             ``T_converge_s`` (22) and ``invariant_radius`` (35) or None with a reason, and
             the numbers used.
@@ -1008,20 +1073,29 @@ def format_summary(result: dict[str, Any]) -> str:
         + f"; ||G-bar^-1||_2 = {result['guidance_gain_bound']:.4g}"
     )
     lines.append(
-        f"  network ({net['effective_feedforward']} feedforward, {net['n_states']} states): max Re = "
-        f"{net['max_real_part']:+.5g} 1/s, sampled spectral radius = {net['spectral_radius']:.6f} at T = {net['control_period_s']:g} s"
+        f"  network ({net['effective_feedforward']} feedforward): max Re = {net['max_real_part']:+.5g} 1/s, "
+        f"sampled spectral radius = {net['spectral_radius']:.6f} at T = {net['control_period_s']:g} s "
+        f"(worst axis {net['worst_axis']})"
     )
+    for a, pa in net.get("per_axis", {}).items():
+        lines.append(
+            f"    axis {a}: {'stable' if pa['stable'] else 'UNSTABLE'}, max Re {pa['max_real_part']:+.5g} 1/s, "
+            f"radius {pa['spectral_radius']:.6f}, {pa['n_states']} states; slowest "
+            + ", ".join(_fmt_c(p) for p in pa["eigenvalues"][:4])
+        )
     if net.get("slowest_mode_time_constant_s") is not None:
         lines.append(f"    slowest mode time constant {net['slowest_mode_time_constant_s']:.4g} s")
     if net.get("doubling_time_s") is not None:
         lines.append(f"    error doubling time {net['doubling_time_s']:.4g} s")
-    lines.append("    slowest eigenvalues: " + ", ".join(_fmt_c(p) for p in net["eigenvalues"][:6]))
     if "predicted_formation_error" in result:
         d = result.get("predicted_formation_error_detail") or {}
         lines.append(
-            f"  predicted steady formation error: {_fmt_num(result['predicted_formation_error'], '.4g', ' m')} "
+            f"  predicted steady formation error: {_fmt_num(result['predicted_formation_error'], '.4g', ' m')} continuous, "
+            f"{_fmt_num(result.get('predicted_formation_error_sampled'), '.4g', ' m')} sampled-data "
             f"(omega = {_fmt_num(d.get('omega_rad_s'))} rad/s, amplitude {_fmt_num(d.get('amplitude_m'))} m)"
         )
+        if result["predicted_formation_error"] is None and d.get("horizontal_max_m") is not None:
+            lines.append(f"    horizontal axes alone: {d['horizontal_max_m']:.4g} m ({d.get('reason', '')})")
         lines.append(f"  noise gain (H2, position noise -> formation error): {_fmt_num(result.get('noise_gain'))}")
     b = result.get("bounds")
     if b:
@@ -1064,6 +1138,9 @@ def design_search(
     observer_bandwidths: Sequence[float],
     ff_modes: Sequence[str] = ("none", "observer"),
     top: int = 10,
+    *,
+    horizontal_only: bool = False,
+    rank_by: str = "continuous",
 ) -> list[dict[str, Any]]:
     """Grid search over flatness-controller and observer bandwidths and feedforward modes.
 
@@ -1073,7 +1150,8 @@ def design_search(
     "small-angle"`` if the scenario uses the cascaded baseline). Modes that do not use the
     observer ("none", "ideal") are evaluated once per controller bandwidth. Only
     configurations whose sampled-data network is stable (and whose continuous model is
-    stable) are kept; they are ranked by ``predicted_formation_error`` then ``noise_gain``.
+    stable) on every axis, altitude included, are kept; they are ranked by
+    ``predicted_formation_error`` then ``noise_gain``.
 
     Parameters
     ----------
@@ -1087,6 +1165,14 @@ def design_search(
         Feedforward modes among "none", "observer", "observer-saturated", "ideal".
     top : int
         Number of configurations returned.
+    horizontal_only : bool, optional
+        Judge stability and rank on the horizontal axes only, ignoring the altitude loop
+        (useful to see what the X/Y design allows when Z^d is held constant instead of
+        coming from the guidance); rows then carry ``altitude_stable``.
+    rank_by : {"continuous", "sampled"}, optional
+        Which predicted formation error ranks the rows: the continuous model's
+        (``predicted_formation_error``, default) or the sampled-data loop's
+        (``predicted_formation_error_sampled``, closer to the simulator for fast loops).
 
     Returns
     -------
@@ -1107,6 +1193,8 @@ def design_search(
             raise ParameterError(f"ff_modes[{k}] = {m!r} is unknown; use one of {_FF_MODES}")
     if isinstance(top, bool) or not isinstance(top, (int, np.integer)) or top < 1:
         raise ParameterError(f"top = {top!r} must be a positive integer")
+    if rank_by not in ("continuous", "sampled"):
+        raise ParameterError(f"rank_by = {rank_by!r} must be 'continuous' or 'sampled'")
     rows: list[dict[str, Any]] = []
     for cb in cbs:
         for mode in dict.fromkeys(modes):
@@ -1125,22 +1213,38 @@ def design_search(
                 except (FlatformError, ValueError):
                     continue
                 net = r["network"]
-                if not (net["stable"] and net["continuous_stable"]) or r["predicted_formation_error"] is None:
+                pax = net["per_axis"]
+                det = r["predicted_formation_error_detail"]
+                if horizontal_only:
+                    judged = [pax[a] for a in pax if a != "z"]
+                    pfe, pfe_s = det["horizontal_max_m"], det["sampled_horizontal_max_m"]
+                    ng = r["noise_gain_detail"]["horizontal_total"]
+                else:
+                    judged = list(pax.values())
+                    pfe, pfe_s = r["predicted_formation_error"], r["predicted_formation_error_sampled"]
+                    ng = r["noise_gain"]
+                if not all(p["stable"] and p["continuous_stable"] for p in judged) or pfe is None or pfe_s is None:
                     continue
-                rows.append({
+                row = {
                     "overrides": ov,
                     "controller_bandwidth": cb,
                     "observer_bandwidth": ob,
                     "ff_mode": mode,
                     "stable": True,
-                    "max_real_part": net["max_real_part"],
-                    "spectral_radius": net["spectral_radius"],
-                    "slowest_mode_time_constant_s": net["slowest_mode_time_constant_s"],
-                    "predicted_formation_error": r["predicted_formation_error"],
-                    "noise_gain": r["noise_gain"],
+                    "max_real_part": max(p["max_real_part"] for p in judged),
+                    "spectral_radius": max(p["spectral_radius"] for p in judged),
+                    "slowest_mode_time_constant_s": None,
+                    "predicted_formation_error": pfe,
+                    "predicted_formation_error_sampled": pfe_s,
+                    "noise_gain": ng,
                     "warnings": r["warnings"],
-                })
-    rows.sort(key=lambda d: (d["predicted_formation_error"], math.inf if d["noise_gain"] is None else d["noise_gain"]))
+                }
+                row["slowest_mode_time_constant_s"] = -1.0 / row["max_real_part"]
+                if horizontal_only:
+                    row["altitude_stable"] = bool(pax["z"]["stable"] and pax["z"]["continuous_stable"])
+                rows.append(row)
+    key = "predicted_formation_error" if rank_by == "continuous" else "predicted_formation_error_sampled"
+    rows.sort(key=lambda d: (d[key], math.inf if d["noise_gain"] is None else d["noise_gain"]))
     out = rows[: int(top)]
     for k, d in enumerate(out, 1):
         d["rank"] = k

@@ -1,23 +1,52 @@
-"""Command line: ``flatform reproduce|run|analyze|presets|demo``.
+"""Command line: ``flatform run|init|check|analyze|animate|report|presets|reproduce|demo``.
 
 Exit status: 0 success (a run that diverged still succeeds: its status is in the outputs),
-2 invalid input (the message names the field), 1 an unexpected internal error.
+2 invalid input (one line ``flatform: error: <field path>: <message> (got <value>)``),
+1 an unexpected internal error (one line; ``FLATFORM_DEBUG=1`` shows the traceback),
+130 interrupted.
+
+Every option that changes the run maps to a scenario field: ``--set FIELD=VALUE`` for any
+field (``--set controller.gains.kx=[2,3,4,1]``, ``--set formation.offsets[3]=[1,0]``), and the
+shortcuts of :data:`FLAG_FIELDS` (``--duration`` is ``sim.duration``, ...).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import warnings
 from pathlib import Path
 from typing import Any, Sequence
 
-from .errors import FlatformError
+from .errors import FlatformError, FlatformWarning, ScenarioError
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser", "FLAG_FIELDS"]
+
+#: command-line shortcuts and the scenario field each one sets
+FLAG_FIELDS: dict[str, str] = {
+    "duration": "sim.duration",
+    "seed": "sim.seed",
+    "backend": "sim.backend",
+    "law": "controller.law",
+    "agents": "team.n_agents",
+}
+
+#: files whose presence marks a folder as flatform output (safe to replace as a whole)
+_OUTPUT_MARKERS = ("metrics.json", "report.html", "report.md")
+
+
+class _UsageError(FlatformError):
+    """A bad command line (argparse)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (through main)
+        raise _UsageError(f"{message} (see `{self.prog} --help`)")
 
 
 def _parse_value(text: str) -> Any:
-    """A --set value: TOML/JSON literal if it parses (numbers, booleans, lists, inf), else a string."""
+    """A --set value: a TOML literal if it parses (numbers, booleans, lists, inf), else a string."""
     import tomllib
 
     try:
@@ -30,22 +59,63 @@ def _overrides(items: Sequence[str] | None) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for item in items or []:
         if "=" not in item:
-            raise FlatformError(f"--set {item!r}: expected FIELD=VALUE, e.g. --set controller.gains.bandwidth=2.0")
+            raise _UsageError(f"--set {item!r}: expected FIELD=VALUE, e.g. --set controller.gains.bandwidth=2.0")
         k, v = item.split("=", 1)
+        if not k.strip():
+            raise _UsageError(f"--set {item!r}: the field path before '=' is empty, e.g. --set sim.duration=10")
         out[k.strip()] = _parse_value(v.strip())
     return out
 
 
-def _load(spec: str, sets: Sequence[str] | None):
+def _flag_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for flag, field in FLAG_FIELDS.items():
+        v = getattr(args, flag, None)
+        if v is not None:
+            out[field] = _parse_value(v)
+    return out
+
+
+def _load(spec: str, args: argparse.Namespace):
+    """Load, apply --set and the shortcut flags, validate fully (build) and lint."""
     from .scenario_io import load_scenario
 
-    sc = load_scenario(spec)
-    ov = _overrides(sets)
-    return sc.with_overrides(ov) if ov else sc
+    sc = load_scenario(spec, validate=False, warn=False)
+    ov = {**_overrides(getattr(args, "set", None)), **_flag_overrides(args)}
+    if ov:
+        sc = sc.with_overrides(ov)
+    sc.build()
+    from .errors import UnstableConfigurationWarning
+
+    for msg in sc.lint():
+        warnings.warn(msg, UnstableConfigurationWarning, stacklevel=2)
+    return sc
 
 
+def _check_out(out: Path) -> None:
+    """Refuse to replace anything that is not a previous flatform output folder."""
+    if out.exists():
+        if not out.is_dir():
+            raise ScenarioError(f"--out: {str(out)!r} is a file; give a folder")
+        entries = [p.name for p in out.iterdir()]
+        if entries and not any(m in entries for m in _OUTPUT_MARKERS):
+            raise ScenarioError(
+                f"--out: {str(out)!r} exists and is not a flatform output folder (no metrics.json); "
+                "choose a new folder or empty it first"
+            )
+
+
+def _run_analysis(sc: Any) -> Any:
+    from .reproduce import _analysis
+
+    return _analysis(sc)
+
+
+# --------------------------------------------------------------------------------------
+# commands
+# --------------------------------------------------------------------------------------
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from .presets import reproduction_presets
+    from .presets import get_reproduction, reproduction_presets
     from .reproduce import reproduce
 
     if args.list:
@@ -53,8 +123,12 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
             print(f"{name}{'  (faithful)' if p.faithful else ''}")
         return 0
     if not args.name:
-        raise FlatformError("reproduce needs a preset NAME (see `flatform reproduce --list`)")
+        raise _UsageError("reproduce needs a preset NAME (see `flatform reproduce --list`)")
+    preset = get_reproduction(args.name)
+    for v in args.variant or []:
+        preset.scenario(v)  # unknown variant: a clear error before any work
     out = Path(args.out or f"out/{args.name}")
+    _check_out(out)
     metrics = reproduce(args.name, out, variants=args.variant, progress=None)
     print(f"{args.name}: wrote {out}/ (metrics.json, report.md, figures, data)")
     for v, m in metrics["variants"].items():
@@ -63,9 +137,13 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    from .presets import get_reproduction
     from .reproduce import reproduce
 
     out = Path(args.out)
+    for name in args.presets:
+        get_reproduction(name)
+        _check_out(out / name)
     for name in args.presets:
         metrics = reproduce(name, out / name, progress=None)
         print(f"{name}: wrote {out / name}/")
@@ -77,38 +155,57 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from .presets import ReproductionPreset
     from .reproduce import staged_output, write_reproduction
+    from .scenario_io import scenario_to_toml
     from .sim.engine import simulate
 
-    sc = _load(args.scenario, args.set)
-    if args.backend:
-        sc = sc.with_overrides({"sim.backend": args.backend})
-    res = simulate(sc, progress=None)
-    preset = ReproductionPreset(sc.name, sc.description, sc.faithful, sc, {"run": {}})
-    analyses = {}
-    try:
-        from .analysis import analyze
-
-        analyses["run"] = analyze(sc)
-    except Exception:  # noqa: BLE001 - a report never fails on the analysis
-        analyses["run"] = None
+    sc = _load(args.scenario, args)
     out = Path(args.out)
+    _check_out(out)
+    res = simulate(sc, progress=None if not args.quiet else False)
+    preset = ReproductionPreset(sc.name, sc.description, sc.faithful, sc, {"run": {}})
+    analysis = _run_analysis(sc)
     with staged_output(out) as tmp:
-        write_reproduction(tmp, preset, [("run", res)], analyses)
-        try:
-            from .report import write_html_report
+        write_reproduction(tmp, preset, [("run", res)], {"run": analysis})
+        (tmp / "scenario.toml").write_text(scenario_to_toml(sc, header=f"scenario of this run ({sc.name})"), encoding="utf-8")
+        from .report import write_html_report
 
-            write_html_report(tmp, sc, res, analyses["run"])
-        except ImportError:
-            pass
+        write_html_report(tmp, sc, res, analysis)
     m = res.metrics()
-    print(f"{sc.name}: {res.status} {res.reason}; RMS formation error {m['formation_error_rms_m']:.4g} m; wrote {out}/")
+    print(f"{sc.name}: {res.status}{' (' + res.reason + ')' if res.reason else ''}; RMS formation error {m['formation_error_rms_m']:.4g} m; wrote {out}/ (run.nc, metrics.json, figures, report.html)")
+    if not res.completed:
+        print(f"{sc.name}: the run stopped at t = {m['t_end_s']:.3f} s; the data up to that point is in {out / 'run.nc'}")
+    return 0
+
+
+def cmd_init(args: argparse.Namespace) -> int:
+    from .results import atomic_write_text
+    from .scenario_io import example_scenario_toml
+
+    path = Path(args.path)
+    if path.is_dir():
+        raise ScenarioError(f"init: {str(path)!r} is a folder; give a file name such as {str(path / 'scenario.toml')!r}")
+    if path.exists() and not args.force:
+        raise ScenarioError(f"init: {str(path)!r} exists; pass --force to overwrite it")
+    if path.suffix.lower() != ".toml":
+        raise ScenarioError(f"init: {str(path)!r} must end in .toml")
+    atomic_write_text(path, example_scenario_toml())
+    print(f"wrote {path}: an example scenario with every section; edit it, then `flatform run {path} --out out/mine`")
+    return 0
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    sc = _load(args.scenario, args)
+    print(f"{sc.name}: valid ({sc.team.n_agents} agents, graph {sc.graph.kind}, reference {sc.reference.kind}, law {sc.controller.law}, {sc.sim.duration:g} s)")
     return 0
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from .analysis import analyze, format_summary
-
-    sc = _load(args.scenario, args.set)
+    sc = _load(args.scenario, args)
+    try:
+        from .analysis import analyze, format_summary
+    except ImportError as exc:
+        print(f"{sc.name}: the scenario is valid; analysis unavailable: {exc}")
+        return 0
     res = analyze(sc)
     if args.json:
         from .reproduce import _dumps
@@ -119,20 +216,91 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_presets(args: argparse.Namespace) -> int:
-    from .presets import scenario_presets
+def cmd_animate(args: argparse.Namespace) -> int:
+    from .animate import animate, find_result
 
-    for name, sc in scenario_presets().items():
-        print(f"{name:45s} {'faithful' if sc.faithful else 'ours':9s} {sc.description[:80]}")
+    src = find_result(Path(args.dir), args.variant)
+    out = Path(args.out) if args.out else src.parent / f"animation_{src.stem}.gif"
+    path = animate(src, out, fps=args.fps, max_frames=args.max_frames, progress=None)
+    print(f"wrote {path}")
     return 0
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    from .animate import find_result
+    from .report import write_html_report
+    from .results import Result
+
+    src = find_result(Path(args.dir), args.variant)
+    res = Result.load(src)
+    sc = res.scenario
+    path = write_html_report(src.parent, sc, res, _run_analysis(sc), variant=src.stem)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_presets(args: argparse.Namespace) -> int:
+    from .presets import scenario_presets
+    from .scenario_io import preset_file_name
+
+    for name, sc in scenario_presets().items():
+        if args.names:
+            print(name)
+        else:
+            print(f"{name:45s} {'faithful' if sc.faithful else 'ours':9s} scenarios/{preset_file_name(name)}")
+    return 0
+
+
+def _add_overrides(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", action="append", metavar="FIELD=VALUE", help="set any scenario field, e.g. controller.gains.bandwidth=2.0 or formation.offsets[3]=[1,0] (repeatable)")
+    g = p.add_argument_group("shortcuts (each sets one scenario field)")
+    for flag, field in FLAG_FIELDS.items():
+        g.add_argument(f"--{flag}", metavar="VALUE", help=f"= --set {field}=VALUE")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="flatform", description="Flatness-based formation tracking of quadrotor teams.")
     from . import __version__
 
+    p = _Parser(prog="flatform", description="Flatness-based formation tracking of quadrotor teams.")
     p.add_argument("--version", action="version", version=f"flatform {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    u = sub.add_parser("run", help="run one scenario (TOML file or preset name): data, metrics, figures, report.html")
+    u.add_argument("scenario", help="a .toml file or a preset name (`flatform presets`)")
+    u.add_argument("--out", required=True, help="output folder (replaced as a whole when the run is complete)")
+    u.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_overrides(u)
+    u.set_defaults(func=cmd_run)
+
+    i = sub.add_parser("init", help="write a commented example scenario with every section")
+    i.add_argument("path", help="the .toml file to write")
+    i.add_argument("--force", action="store_true", help="overwrite an existing file")
+    i.set_defaults(func=cmd_init)
+
+    a = sub.add_parser("analyze", help="validate a scenario (exit 2 if invalid) and print its stability analysis")
+    a.add_argument("scenario")
+    a.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    a.add_argument("--compact", action="store_true", help=argparse.SUPPRESS)
+    _add_overrides(a)
+    a.set_defaults(func=cmd_analyze)
+
+    c = sub.add_parser("check", help="validate a scenario only (exit 2 and the field path if invalid; warnings for unstable gains)")
+    c.add_argument("scenario")
+    _add_overrides(c)
+    c.set_defaults(func=cmd_check)
+
+    n = sub.add_parser("animate", help="GIF (or MP4 with ffmpeg) of a run: the team, the reference and the formation polygon")
+    n.add_argument("dir", help="an output folder of `flatform run`/`reproduce`, or a .nc file")
+    n.add_argument("--variant", help="which NAME.nc of the folder (default run.nc, else the only .nc)")
+    n.add_argument("--out", help="the .gif or .mp4 to write (default DIR/animation_VARIANT.gif)")
+    n.add_argument("--fps", type=int, default=20)
+    n.add_argument("--max-frames", type=int, default=240)
+    n.set_defaults(func=cmd_animate)
+
+    e = sub.add_parser("report", help="(re)write report.html of an output folder from its data")
+    e.add_argument("dir")
+    e.add_argument("--variant")
+    e.set_defaults(func=cmd_report)
 
     r = sub.add_parser("reproduce", help="run a paper preset (all variants) and write figures, data and a report")
     r.add_argument("name", nargs="?", help="preset name (see --list)")
@@ -146,45 +314,59 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--presets", nargs="+", default=["paper-simulation", "paper-simulation-stable", "paper-experiment", "paper-experiment-stable", "aggressive"])
     d.set_defaults(func=cmd_demo)
 
-    u = sub.add_parser("run", help="run one scenario (TOML file or preset name) and write its outputs")
-    u.add_argument("scenario")
-    u.add_argument("--out", required=True)
-    u.add_argument("--set", action="append", metavar="FIELD=VALUE", help="override a scenario field, e.g. controller.gains.bandwidth=2.0")
-    u.add_argument("--backend", choices=["numba", "numpy"])
-    u.set_defaults(func=cmd_run)
-
-    a = sub.add_parser("analyze", help="stability and convergence analysis of a scenario")
-    a.add_argument("scenario")
-    a.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    a.add_argument("--compact", action="store_true", help=argparse.SUPPRESS)
-    a.add_argument("--set", action="append", metavar="FIELD=VALUE")
-    a.set_defaults(func=cmd_analyze)
-
-    s = sub.add_parser("presets", help="list every named scenario")
+    s = sub.add_parser("presets", help="list every named scenario and its file under scenarios/")
+    s.add_argument("--names", action="store_true", help="names only, one a line")
     s.set_defaults(func=cmd_presets)
     return p
 
 
+def _show_warning(seen: set[str]):
+    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
+        text = str(message)
+        if text not in seen:
+            seen.add(text)
+            print(f"flatform: warning: {text}", file=sys.stderr)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run the command line; returns the exit status (never raises, never prints a traceback)."""
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            warnings.simplefilter("always", FlatformWarning)
+            warnings.showwarning = _show_warning(set())
+            parser = build_parser()
+            args = parser.parse_args(argv)
+            return int(args.func(args) or 0)
+    except SystemExit as exc:  # --help, --version
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     except FlatformError as exc:
         print(f"flatform: error: {exc}", file=sys.stderr)
-        return 2
-    except (ValueError, TypeError) as exc:
-        # pydantic ValidationError is a ValueError
-        from .scenario_io import format_validation_error
-
-        msg = format_validation_error(exc)
-        print(f"flatform: error: {msg}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("flatform: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        print(f"flatform: error: cannot access{where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # noqa: BLE001 - one line, never a traceback
+        from pydantic import ValidationError
+
+        if isinstance(exc, ValidationError):
+            from .scenario_io import format_validation_error
+
+            print(f"flatform: error: {format_validation_error(exc)}", file=sys.stderr)
+            return 2
+        if os.environ.get("FLATFORM_DEBUG"):
+            import traceback
+
+            traceback.print_exc()
+        print(f"flatform: internal error: {type(exc).__name__}: {exc} (please report it; FLATFORM_DEBUG=1 shows the traceback)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
-

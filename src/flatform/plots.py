@@ -22,6 +22,8 @@ __all__ = [
     "plot_tilt",
     "plot_inputs",
     "plot_estimates",
+    "plot_inter_distance_errors",
+    "plot_estimates_vs_truth",
     "save_figure",
     "standard_figures",
 ]
@@ -209,6 +211,86 @@ def plot_estimates(res: Result, agent: int = 0, title: str = "") -> plt.Figure:
     axes[-1].set_xlabel("time [s]")
     return fig
 
+
+def plot_inter_distance_errors(results: Sequence[tuple[str, Result]], title: str = "", max_edges: int = 12) -> plt.Figure:
+    """Inter-distance errors ||X_i - X_j|| - ||d_i0 - d_j0|| (3D, m) along the graph edges vs time."""
+    fig, axes = plt.subplots(len(results), 1, figsize=(7.5, 2.4 * len(results)), sharex=True, squeeze=False)
+    for ax, (name, res) in zip(axes[:, 0], results):
+        ds = res.dataset
+        t = ds["time"].values
+        X = ds["states"].values
+        off = ds["offsets"].values
+        edges = res.edges()
+        for k, (i, j) in enumerate(edges[:max_edges]):
+            err = np.linalg.norm(X[:, i, :3] - X[:, j, :3], axis=-1) - np.linalg.norm(off[i] - off[j])
+            ax.plot(t, err, color=_COLORS[k % len(_COLORS)], lw=1.0, label=f"{i + 1}-{j + 1}")
+        ax.axhline(0.0, color="k", lw=0.6)
+        shown = f" (first {max_edges} of {len(edges)} edges)" if len(edges) > max_edges else ""
+        ax.set_ylabel("error [m]")
+        ax.set_title(f"{name}: inter-distance errors{shown}", fontsize=9)
+        ax.grid(alpha=0.3)
+        if edges:
+            ax.legend(fontsize=7, ncol=6, loc="upper right")
+        else:
+            ax.text(0.5, 0.5, "no edges: every agent is a leader", ha="center", transform=ax.transAxes)
+    axes[-1, 0].set_xlabel("time [s]")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def plot_estimates_vs_truth(res: Result, agent: int = 0, title: str = "") -> plt.Figure:
+    """Observer estimates of the guidance vector X^d_i and its derivatives 1..4 vs the truth.
+
+    Truth: the recorded guidance vector (order 0) and its numerical derivatives (repeated
+    central differences of the recorded samples; the last sample, a repeat, is dropped, and
+    k samples at each end of the k-th derivative). X in the left column, Y in the right;
+    orange dashed: the feedforward the law used. Without an observer mode
+    (``feedforward.mode`` none or ideal) only the truth and the feedforward are drawn.
+    """
+    import json
+
+    ds = res.dataset
+    t = ds["time"].values
+    mode = json.loads(ds.attrs.get("scenario", "{}")).get("feedforward", {}).get("mode", "")
+    fig, axes = plt.subplots(5, 2, figsize=(9.5, 8.5), sharex=True, squeeze=False)
+    have = mode in ("observer", "observer-saturated") and "estimate" in ds and bool(np.any(np.isfinite(ds["estimate"].values[:, agent])))
+    Zh = ds["estimate"].values[:, agent] if have else None  # (nt, 3, 5)
+    G = ds["guidance"].values[:, agent, :]  # (nt, 3)
+    FF = ds["feedforward"].values[:, agent] if "feedforward" in ds and mode != "none" else None  # (nt, 4, 3)
+    m = len(t) - 1 if len(t) > 2 else len(t)
+    tt, truth = t[:m], [G[:m]]
+    for o in range(1, 5):
+        d = np.gradient(truth[-1], tt, axis=0) if m > 2 else np.full_like(truth[-1], np.nan)
+        truth.append(d)
+    for o in range(1, 5):
+        truth[o] = truth[o].copy()
+        truth[o][:o] = np.nan
+        truth[o][len(truth[o]) - o:] = np.nan
+    for col, (axis, name) in enumerate(((0, "X"), (1, "Y"))):
+        for o in range(5):
+            ax = axes[o, col]
+            ax.plot(tt, truth[o][:, axis], color="k", lw=1.0, label="truth (recorded X^d, its derivatives)")
+            shown = [truth[o][:, axis]]
+            if Zh is not None:
+                ax.plot(t, Zh[:, axis, o], color="tab:blue", lw=0.9, label="observer estimate")
+                shown.append(Zh[:, axis, o])
+            if o >= 1 and FF is not None:
+                ax.plot(t, FF[:, o - 1, axis], color="tab:orange", lw=0.9, ls="--", label="feedforward used")
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel(f"d^{o}/dt^{o}" if o else "X^d, Y^d [m]", fontsize=8)
+            fin = np.concatenate([a[np.isfinite(a)] for a in shown])
+            if fin.size:  # the observer's initial transient can dwarf the signal: clip the view
+                lo, hi = np.percentile(fin, [1, 99])
+                pad = 0.15 * (hi - lo) + 1e-9
+                ax.set_ylim(lo - pad, hi + pad)
+        axes[0, col].set_title(f"{name} axis", fontsize=9)
+        axes[-1, col].set_xlabel("time [s]")
+    axes[1, 0].legend(fontsize=7, loc="upper right")
+    note = "" if have else f" (no observer in this run: feedforward.mode = {mode!r})"
+    fig.suptitle(title or f"agent {agent + 1}: observer (20) estimates vs truth{note}", fontsize=10)
+    return fig
 
 def standard_figures(out: str | os.PathLike, results: Sequence[tuple[str, Result]], prefix: str = "") -> list[Path]:
     """Write the standard set of PNG figures for a list of (variant, result); returns the paths."""

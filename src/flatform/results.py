@@ -274,10 +274,11 @@ def compute_metrics(ds: xr.Dataset, settle_time: float | None = None) -> dict[st
         for i in range(n):
             pos = X[after, i, 0:2]
             d = np.mean(np.sum((pos[None] - (shifted[..., :2] + off[i, :2])) ** 2, axis=-1), axis=-1)
-            # a periodic reference has several equally good shifts: take the smallest one
-            # whose cost is within 1 % of the cost range of the best
-            tol = d.min() + 0.01 * (d.max() - d.min()) + 1e-12
-            lags.append(float(taus[int(np.flatnonzero(d <= tol)[0])]))
+            # a periodic reference has several equally good shifts: among the local minima
+            # within 5 % of the cost range of the best one, take the smallest shift
+            loc = [k for k in range(len(d)) if (k == 0 or d[k] <= d[k - 1]) and (k == len(d) - 1 or d[k] <= d[k + 1])]
+            tol = d.min() + 0.05 * (d.max() - d.min()) + 1e-12
+            lags.append(float(taus[min(k for k in loc if d[k] <= tol)]))
     out["lag_s"] = float(np.mean(lags)) if lags else math.nan
     # saturation
     U = ds["inputs"].values

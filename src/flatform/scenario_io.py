@@ -1,77 +1,291 @@
-"""Loading and writing scenarios: TOML files and preset names, with clear errors."""
+"""Loading and writing scenarios: TOML files and preset names, with clear errors.
+
+Every problem becomes one :class:`~flatform.errors.ScenarioError` whose message is one line,
+``<field path>: <what is wrong and what is allowed> (got <value>)``, e.g.
+``formation.offsets: has 3 offsets but team.n_agents = 4; ... (got 3)``; the path uses list
+indices (``graph.edges[2]``, ``team.vehicle.inertia[1]``). The error also carries the
+attributes ``path``, ``detail`` and ``value``.
+"""
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import tomllib
+import warnings
 from pathlib import Path
 from typing import Any
 
 from pydantic import ValidationError
 
-from .errors import ScenarioError
-from .scenario import Scenario
+from .errors import ScenarioError, UnstableConfigurationWarning
+from .scenario import _MISSING as _NO
+from .scenario import FieldError, Scenario, _fmt_path, _parse_path, did_you_mean, model_at, scenario_error, show_value
 
-__all__ = ["load_scenario", "scenario_from_toml", "scenario_to_toml", "format_validation_error"]
+__all__ = [
+    "load_scenario",
+    "scenario_from_toml",
+    "scenario_from_dict",
+    "scenario_to_toml",
+    "save_scenario",
+    "format_validation_error",
+    "validation_issues",
+    "validation_error_to_scenario_error",
+    "example_scenario_toml",
+    "preset_file_name",
+]
 
 
-def _loc(loc: tuple[Any, ...]) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
+
+def _loc_parts(loc: tuple[Any, ...]) -> list[str | int]:
+    return [p for p in loc if not (isinstance(p, str) and (p.startswith("function-") or "[" in p))]
+
+
+_SIMPLE = {
+    "finite_number": "must be a finite number (nan and inf are not allowed here)",
+    "float_type": "must be a number",
+    "float_parsing": "must be a number",
+    "int_type": "must be an integer",
+    "int_parsing": "must be an integer",
+    "int_from_float": "must be an integer",
+    "bool_type": "must be true or false",
+    "bool_parsing": "must be true or false",
+    "string_type": "must be a string",
+    "list_type": "must be a list [...]",
+    "tuple_type": "must be a list [...]",
+    "model_type": "must be a table ([section] or { key = value, ... })",
+    "model_attributes_type": "must be a table ([section] or { key = value, ... })",
+    "dict_type": "must be a table ([section] or { key = value, ... })",
+}
+
+
+def _expected_len(parts: list[str | int]) -> int | None:
+    """Number of entries of the fixed-length tuple field at ``parts`` (None if not one)."""
+    from typing import Annotated, Union, get_args, get_origin
+    import types
+
+    names = [i for i, p in enumerate(parts) if isinstance(p, str)]
+    if not names:
+        return None
+    k = names[-1]
+    model = model_at(tuple(parts[:k]))
+    if model is None or parts[k] not in model.model_fields:
+        return None
+    ann = model.model_fields[parts[k]].annotation
+    depth = len(parts) - k - 1  # list[tuple[...]] entries: descend into the item type
+
+    def strip(a: Any) -> Any:
+        while True:
+            o = get_origin(a)
+            if o is Annotated:
+                a = get_args(a)[0]
+            elif o is Union or isinstance(a, types.UnionType):
+                args = [x for x in get_args(a) if x is not type(None)]
+                a = args[0] if args else a
+                if len(args) <= 1:
+                    continue
+                return a
+            else:
+                return a
+
+    ann = strip(ann)
+    for _ in range(depth):
+        if get_origin(ann) in (list, tuple):
+            ann = strip(get_args(ann)[0])
         else:
-            out += ("." if out else "") + str(part)
-    return out or "(scenario)"
+            return None
+    if get_origin(ann) is tuple:
+        args = get_args(ann)
+        if args and args[-1] is not Ellipsis:
+            return len(args)
+    return None
+
+
+def validation_issues(exc: ValidationError) -> list[tuple[str, str, Any]]:
+    """``(path, message, value)`` for every problem of a pydantic error (value may be absent)."""
+    out: list[tuple[str, str, Any]] = []
+    seen: set[str] = set()
+    for err in exc.errors():
+        parts = _loc_parts(tuple(err.get("loc", ())))
+        typ = err.get("type", "")
+        ctx = err.get("ctx") or {}
+        value: Any = err.get("input", _NO)
+        msg = err.get("msg", "invalid")
+        inner = ctx.get("error")
+        if isinstance(inner, FieldError):
+            sub = _parse_path(inner.sub) if inner.sub else []
+            path = _fmt_path(parts + sub)
+            msg, value = inner.message, inner.value
+        else:
+            path = _fmt_path(parts)
+            if typ == "extra_forbidden":
+                model = model_at(tuple(parts[:-1]))
+                names = list(model.model_fields) if model is not None else []
+                msg = "unknown key" + did_you_mean(str(parts[-1]) if parts else "", names) + (f"; allowed here: {', '.join(names)}" if names else "")
+            elif typ == "missing":
+                if parts and isinstance(parts[-1], int):
+                    path = _fmt_path(parts[:-1])
+                    n = _expected_len(parts[:-1])
+                    msg = f"has too few entries; expected {n}" if n else "has too few entries"
+                else:
+                    msg = "is required"
+                    value = _NO
+            elif typ in ("too_long", "too_short"):
+                exp = ctx.get("max_length") if typ == "too_long" else ctx.get("min_length")
+                msg = f"has {ctx.get('actual_length', '?')} entries; expected {'at most' if typ == 'too_long' else 'at least'} {exp}"
+            elif typ == "literal_error":
+                msg = f"must be one of {ctx.get('expected', '')}"
+                if path == "controller.law":
+                    msg += " (or 'pd-formation': the cascaded baseline with sec. 5.3's kp = 1.5, kd = 0.1)"
+            elif typ in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
+                op = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}[typ]
+                bound = ctx.get({"greater_than": "gt", "greater_than_equal": "ge", "less_than": "lt", "less_than_equal": "le"}[typ])
+                msg = f"must be {op} {show_value(bound)}"
+                if isinstance(value, float) and math.isnan(value):
+                    msg += " (nan is not a number)"
+            elif typ in _SIMPLE:
+                msg = _SIMPLE[typ]
+            elif typ == "value_error":
+                msg = msg.removeprefix("Value error, ")
+            else:
+                msg = msg.replace("Input should be", "must be")
+        if isinstance(value, dict) and not value:
+            value = _NO
+        if path in seen:
+            continue
+        seen.add(path)
+        out.append((path or "(scenario)", msg, value))
+    return out
+
+
+def validation_error_to_scenario_error(exc: ValidationError, source: str | None = None) -> ScenarioError:
+    """The first problem as a ScenarioError (one line), the others counted at its end."""
+    issues = validation_issues(exc)
+    path, msg, value = issues[0]
+    if len(issues) > 1:
+        more = [p for p, _, _ in issues[1:]]
+        msg_more = f"; {len(more)} more problem{'s' if len(more) > 1 else ''}: {', '.join(more[:5])}{', ...' if len(more) > 5 else ''}"
+    else:
+        msg_more = ""
+    err = scenario_error(path, msg, value, source)
+    if msg_more:
+        extended = ScenarioError(str(err) + msg_more)
+        extended.__dict__.update(err.__dict__)
+        err = extended
+    return err
 
 
 def format_validation_error(exc: Exception) -> str:
-    """One readable line per problem: ``field.path: message (got VALUE)``."""
+    """One readable line: ``field.path: message (got VALUE)``."""
     if isinstance(exc, ValidationError):
-        parts = []
-        for err in exc.errors():
-            loc = tuple(p for p in err.get("loc", ()) if not (isinstance(p, str) and p.startswith("function-")))
-            msg = err.get("msg", "invalid")
-            if err.get("type") == "extra_forbidden":
-                msg = "unknown key (check the spelling; `flatform init` writes every valid key)"
-            got = err.get("input")
-            got_s = "" if isinstance(got, dict) else f" (got {got!r})"
-            parts.append(f"{_loc(loc)}: {msg}{got_s}")
-        return "; ".join(parts)
+        return str(validation_error_to_scenario_error(exc))
     return str(exc)
 
 
-def scenario_from_dict(data: dict[str, Any], source: str = "scenario") -> Scenario:
+def _resolve_csv_path(data: dict[str, Any], base_dir: Path | None) -> None:
+    ref = data.get("reference")
+    if base_dir is None or not isinstance(ref, dict):
+        return
+    if str(ref.get("kind", "")).lower() == "csv" and isinstance(ref.get("path"), str):
+        p = Path(ref["path"]).expanduser()
+        if not p.is_absolute():
+            ref["path"] = str((base_dir / p).resolve())
+
+
+def scenario_from_dict(data: dict[str, Any], source: str | None = None) -> Scenario:
+    """Validate a plain dict (the TOML structure); errors are one-line ScenarioErrors."""
+    if not isinstance(data, dict):
+        raise scenario_error(source or "(scenario)", "a scenario must be a table of sections", data)
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(f"{source}: {format_validation_error(exc)}") from None
+        raise validation_error_to_scenario_error(exc, source) from None
 
 
-def scenario_from_toml(text: str, source: str = "scenario") -> Scenario:
+def scenario_from_toml(text: str, source: str | None = None, base_dir: str | os.PathLike | None = None) -> Scenario:
+    """A scenario from TOML text (``reference.path`` of a CSV reference is relative to ``base_dir``)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{source}: malformed TOML: {exc}") from None
+        raise scenario_error(source or "(scenario)", f"malformed TOML: {exc}") from None
+    _resolve_csv_path(data, Path(base_dir) if base_dir is not None else None)
     return scenario_from_dict(data, source)
 
 
-def load_scenario(spec: str | os.PathLike) -> Scenario:
-    """A scenario from a TOML file path or a preset name (``flatform presets`` lists them)."""
+def preset_file_name(name: str) -> str:
+    """``"paper-simulation/with-feedforward"`` -> ``"paper-simulation__with-feedforward.toml"``."""
+    return name.replace("/", "__") + ".toml"
+
+
+def load_scenario(spec: str | os.PathLike, *, validate: bool = True, warn: bool = True) -> Scenario:
+    """A scenario from a TOML file path or a preset name (``flatform presets`` lists them).
+
+    Parameters
+    ----------
+    spec : str or path
+        A ``.toml`` file, or a preset name such as ``"paper-simulation/with-feedforward"``
+        (``"paper-simulation__with-feedforward"``, the file-name form, works too).
+    validate : bool
+        Also build the scenario (graph, reference, vehicles, initial states) so that every
+        error is raised here (default True).
+    warn : bool
+        Emit an :class:`~flatform.errors.UnstableConfigurationWarning` for each
+        :meth:`Scenario.lint` finding (non-Hurwitz gains, unstable observer update).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the field path, the bad value and what is allowed.
+    """
     from .presets import get_scenario, scenario_presets
 
     p = Path(spec)
-    if p.suffix == ".toml" or p.exists():
+    source: str | None
+    if p.suffix.lower() == ".toml" or p.exists():
+        source = str(p)
+        if p.is_dir():
+            raise scenario_error(source, "is a folder; give a .toml scenario file (see `flatform init`)")
         if not p.exists():
-            raise ScenarioError(f"scenario file {str(p)!r} does not exist")
-        return scenario_from_toml(p.read_text(encoding="utf-8"), source=str(p))
-    names = scenario_presets()
-    if str(spec) in names:
-        return get_scenario(str(spec))
-    raise ScenarioError(f"{str(spec)!r} is neither a .toml file nor a preset; presets: {sorted(names)}")
+            raise scenario_error(source, "scenario file does not exist")
+        try:
+            text = p.read_text(encoding="utf-8")
+        except UnicodeDecodeError:
+            raise scenario_error(source, "is not UTF-8 text; a scenario file is TOML") from None
+        except OSError as exc:
+            raise scenario_error(source, f"cannot be read: {exc.strerror}") from None
+        sc = scenario_from_toml(text, source=source, base_dir=p.parent)
+    else:
+        source = None
+        names = scenario_presets()
+        key = str(spec).replace("__", "/")
+        if key not in names:
+            import difflib
+
+            close = difflib.get_close_matches(key, list(names), n=3, cutoff=0.5)
+            hint = f" (did you mean {', '.join(repr(c) for c in close)}?)" if close else ""
+            bases = [n for n in names if "/" not in n]
+            raise scenario_error(
+                str(spec),
+                f"is neither a .toml file nor a preset name{hint}; presets: {', '.join(bases)}, each also as NAME/VARIANT (`flatform presets` lists them all)",
+            )
+        sc = get_scenario(key)
+    if validate:
+        try:
+            sc.build()
+        except ScenarioError as exc:
+            if source and hasattr(exc, "path"):
+                raise scenario_error(exc.path, exc.detail, getattr(exc, "_raw_value", _NO), source) from None  # type: ignore[attr-defined]
+            raise
+    if warn:
+        for msg in sc.lint():
+            warnings.warn(msg, UnstableConfigurationWarning, stacklevel=2)
+    return sc
 
 
+# --------------------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------------------
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -84,30 +298,179 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, int):
         return str(v)
     if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return json.dumps(v, ensure_ascii=False)
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items() if x is not None) + "}"
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items() if x is not None) + " }"
     raise TypeError(f"cannot write {v!r} to TOML")
 
 
-def scenario_to_toml(sc: Scenario) -> str:
-    """TOML text that loads back to the same scenario (None fields are omitted)."""
+def scenario_to_toml(sc: Scenario, header: str = "") -> str:
+    """TOML text that loads back to the same scenario (None fields are omitted).
+
+    ``header`` lines are written first as ``#`` comments.
+    """
     data = sc.model_dump(mode="python")
-    lines: list[str] = []
+    lines: list[str] = [f"# {h}".rstrip() for h in header.splitlines()]
+    if lines:
+        lines.append("")
 
     def emit(table: dict[str, Any], prefix: str) -> None:
         scalars = {k: v for k, v in table.items() if not isinstance(v, dict) and v is not None}
         subs = {k: v for k, v in table.items() if isinstance(v, dict)}
-        if prefix and scalars:
+        if prefix and (scalars or not subs):
             lines.append(f"[{prefix}]")
         for k, v in scalars.items():
             lines.append(f"{k} = {_toml_value(v)}")
-        if scalars:
+        if scalars or prefix:
             lines.append("")
         for k, v in subs.items():
             emit(v, f"{prefix}.{k}" if prefix else k)
 
     emit(data, "")
+    while lines and lines[-1] == "":
+        lines.pop()
     return "\n".join(lines) + "\n"
+
+
+def save_scenario(sc: Scenario, path: str | os.PathLike, header: str = "") -> Path:
+    """Write ``sc`` as TOML to ``path`` atomically."""
+    from .results import atomic_write_text
+
+    atomic_write_text(path, scenario_to_toml(sc, header))
+    return Path(path)
+
+
+def example_scenario_toml() -> str:
+    """The commented example written by ``flatform init`` (every section present)."""
+    return _EXAMPLE
+
+
+_EXAMPLE = '''\
+# flatform scenario file (TOML), written by `flatform init`.
+#
+# Every key is optional: a missing key takes its default. Units are SI (m, s, kg, rad)
+# unless the name ends in _deg. Agent ids are 0-based (the paper's agent 1 is agent 0).
+#   flatform analyze FILE            validate (exit status 2 and the field path if invalid)
+#   flatform run FILE --out DIR      simulate; DIR gets run.nc, metrics.json, figures, report.html
+#   flatform run FILE --out DIR --set sim.duration=10 --set controller.gains.bandwidth=1.5
+# Top-level keys come before the first [section].
+
+name = "my-hexagon"
+description = "6 quadrotors in a hexagon on a random geometric graph, flying a figure-eight"
+faithful = false        # true only for scenarios that use the paper's printed numbers only
+leaders = [0]           # agents that know the reference r(t); every connected component needs one
+
+[team]
+n_agents = 6
+
+[team.vehicle]          # the vehicle of every agent
+preset = "ardrone2"     # "ardrone2", "crazyflie", or "custom" (then mass and inertia are required)
+# mass = 0.42                          # kg
+# inertia = [2.24e-3, 2.99e-3, 4.8e-3] # kg m^2, diagonal (Ixx, Iyy, Izz)
+# gravity = 9.81                       # m/s^2
+# arm_length = 0.1785                  # m
+# thrust_max = 8.24                    # N
+# thrust_min = 0.0                     # N
+# torque_max = [0.52, 0.52, 0.13]      # N m
+unlimited = false       # true: no thrust or torque limits
+
+# One vehicle per agent instead (exactly n_agents tables):
+# [[team.vehicles]]
+# preset = "crazyflie"
+
+[team.initial]
+mode = "formation"        # "formation": start at r(0) + d_i0 (+ errors); "explicit": `positions`
+position_error_std = 0.2  # m, Gaussian error on each start position, drawn with sim.seed
+yaw = 0.0                 # rad
+# position_error = [[0.3, 0.0, 0.0], ...]  # m, one per agent, added to the start positions
+# positions = [[0.0, 0.0, 1.0], ...]       # m, one per agent, with mode = "explicit"
+
+[graph]
+kind = "random-geometric" # paper-ring | ring | line | star | complete | grid | random-geometric | edges
+mean_degree = 2.5         # random-geometric: expected neighbours per agent
+seed = 3                  # random-geometric: the graph is a function of this seed
+# edges = [[0, 1], [1, 2], [2, 3]]   # kind = "edges": undirected, each once, no self-loops
+# rows = 2                           # kind = "grid" (rows * cols = n_agents)
+# cols = 3
+
+[formation]
+shape = "polygon"         # paper (4 agents) | explicit | polygon | line | v | grid
+scale = 1.2               # m: polygon radius, line / v / grid spacing
+rotation_deg = 0.0        # turns the shape about Z
+angle_deg = 30.0          # v: full opening angle of the V
+# rows = 3                           # grid: rows (n_agents divisible by it)
+# offsets = [[1.0, 0.0], [0.5, 0.87], ...]  # explicit: one [dx, dy] or [dx, dy, dz] (m) per agent
+# altitude = [0.0, 0.2, 0.0, 0.2, 0.0, 0.2] # per-agent Z offsets (m)
+
+[reference]
+kind = "lemniscate"       # hover | circle | ramped_circle | lemniscate (figure-eight) | helix | minimum_snap | csv
+a = 3.0                   # m, half-width of the figure-eight
+omega = 0.2               # rad/s, one figure-eight takes 2 pi / omega
+center = [0.0, 0.0, 1.5]  # m
+yaw = 0.0                 # rad
+# circle:        radius, omega, center, phase, yaw, paper_convention
+# ramped_circle: radius, v_max, accel, center, yaw, smooth_order, phase
+# helix:         radius, omega, climb_rate, center, phase, yaw
+# minimum_snap:  waypoints = [[0, 0, 1], [3, 1, 1.5], [5, -1, 1]] (m), times = [0, 6, 12] (s), yaw
+# csv:           path = "track.csv" (rows t, X, Y, Z[, psi]; relative to this file), smoothing (s), outside
+
+[controller]
+law = "exact"             # exact (14)-(15) | small-angle (16)-(18) | cascaded | pd-formation (sec. 5.3 PD)
+
+[controller.gains]        # the flatness laws (exact, small-angle), k1 first
+preset = "bandwidth"      # paper (Table 2, not Hurwitz) | paper-swapped | bandwidth | explicit
+bandwidth = 0.8           # rad/s: every pole of the X/Y chain at -bandwidth
+# bandwidth_z = 2.0        # rad/s (default 2 x bandwidth)
+# bandwidth_psi = 2.0      # rad/s (default 2 x bandwidth)
+# kx = [1.0, 1.8, 2.5, 1.3]  # preset = "explicit": (k1, k2, k3, k4) on X (and Y unless ky is given)
+# ky = [1.0, 1.8, 2.5, 1.3]
+# kz = [2.2, 3.1]
+# kpsi = [10.2, 17.3]
+
+[controller.cascaded]     # the inner-outer loop baseline (law = "cascaded")
+kp = 1.5                  # 1/s^2
+kd = 0.1                  # 1/s
+kz = [2.2, 3.1]
+kp_att = [36.0, 36.0, 10.2]
+kd_att = [12.0, 12.0, 17.3]
+max_tilt_deg = 35.0
+use_feedforward = false
+
+[observer]                # extended observer (20) of each agent's guidance vector
+gains = "bandwidth"       # paper (eq. 38) | bandwidth | poles | explicit
+bandwidth = 6.0           # rad/s
+measured = "position-velocity"  # position | position-velocity
+discretization = "euler"  # euler (sec. 5.3) | zoh
+init = "measurement"      # measurement | zero
+# poles = [[-4.0, 0.0], [-5.0, 1.0], [-5.0, -1.0], [-6.0, 0.0], [-7.0, 0.0]]  # gains = "poles"
+# L = [[8.0, 0.0], [0.0, 20.0], [0.0, 150.0], [0.0, 500.0], [0.0, 625.0]]     # gains = "explicit"
+
+[feedforward]
+# none | observer (estimates of (20)) | observer-saturated (33)-(34) | ideal (neighbours' true
+# derivatives, an oracle). `flatform analyze FILE --set feedforward.mode=observer` predicts
+# whether the networked loop stays stable with the estimates (for this team it does not).
+mode = "ideal"
+bounds = [inf, 5.0, 10.0, 20.0]  # b1..b4 on the 1st..4th derivatives; inf = no bound
+t_convergence = 3.0          # s: the bounds apply while t <= t_convergence (34)
+
+[sensors]
+position_noise_std = 0.0  # m
+velocity_noise_std = 0.0  # m/s
+angle_noise_std = 0.0     # rad
+rate_noise_std = 0.0      # rad/s
+neighbor_velocity = true  # neighbours' velocities are measured (sec. 5)
+
+[sim]
+duration = 40.0           # s
+dt_physics = 0.001        # s, RK4 step
+control_period = 0.02     # s, a whole multiple of dt_physics (50 Hz)
+record_every = 1          # record every k-th control period
+record_estimates = true
+seed = 0                  # every random draw of the run
+tilt_limit_deg = 80.0     # the run stops as diverged beyond this tilt
+backend = "numba"         # numba | numpy
+parallel = "auto"         # auto | on | off
+settle_time = 15.0        # s: metrics "after settling" start here
+'''

@@ -1,12 +1,36 @@
 """Compiled hot loop: physics (RK4), sensing, guidance, observer, control, for all agents.
 
 The same equations as the numpy modules (:mod:`flatform.vehicle`, :mod:`flatform.formation`,
-:mod:`flatform.observer`, :mod:`flatform.control`), written scalar by scalar so numba can
-compile them (``cache=True``). Tests run both paths on the same scenarios and compare.
+:mod:`flatform.observer`, :mod:`flatform.control`), compiled with numba (``cache=True``).
+Tests run both paths on the same scenarios and compare (1e-9).
 
-Layout: one row per agent. A batch of independent runs is one big team whose graph is the
-disjoint union of the runs' graphs (agents never see another run), so batching over runs
-and over agents is the same loop.
+Layout. The kernel's arrays have one row per agent (``X (N, 12)``, ``U (N, 4)``, ...). A
+batch of independent runs is one big team whose graph is the disjoint union of the runs'
+graphs (agents never see another run), so batching over runs and over agents is the same
+loop.
+
+Physics (where the time goes: 20 RK4 steps per control period at 1 kHz / 50 Hz) runs on a
+structure-of-arrays copy of the team in blocks of ``W = 8`` agents ("lanes"): every state
+component of a block is a row of 8 contiguous doubles in one per-block buffer, with row
+offsets that are compile-time constants, so LLVM vectorizes each RK4 stage across the
+lanes (AVX2 on the development machine). The trigonometric functions are the one thing
+LLVM cannot vectorize through libm, so the physics uses :func:`_sincos`, a branch-free
+port of fdlibm's ``__kernel_sin``/``__kernel_cos`` with a two-stage Cody-Waite reduction
+(max error 1 ulp, measured against mpmath on 3e5 arguments in ``tests/test_speed_paths.py``).
+A lane's result depends only on that lane's own numbers: the same IEEE operations run in
+a vector lane or in the scalar remainder (no ``fastmath``, so no FMA contraction or
+reassociation), so a run gives bit-identical results alone, in a batch, serial or parallel.
+Arguments beyond ``|x| > SINCOS_FAST_MAX`` (1e5 rad, far beyond any attitude) switch that
+stage of that block to a scalar loop that uses libm for exactly those arguments and the
+same polynomial for the others, so this too is per-lane deterministic.
+
+Runs of fewer than ``LANE_QUANTUM`` (4) agents take the latency path instead: agent by
+agent with libm (a block would compute mostly padding, and one agent's RK4 stages are a
+dependency chain where libm's shorter latency wins). The choice is made by the agents per
+run, so a run has the same bits alone or in a batch.
+
+Control (once per control period) runs agent by agent, allocation-free (scratch rows per
+agent), because guidance gathers neighbours through the CSR graph.
 
 Everything agent i's controller reads is gathered in :func:`_control_agent` from: its own
 measured state, its neighbours' measured positions (and velocities when ``P_MEASVEL``), and
@@ -17,6 +41,7 @@ mode, an oracle that reads the neighbours' true derivatives (an upper bound, doc
 from __future__ import annotations
 
 import math
+import types
 
 import numba as nb
 import numpy as np
@@ -51,11 +76,173 @@ FF_NONE, FF_OBSERVER, FF_SATURATED, FF_IDEAL = 0, 1, 2, 3
 STATUS_RUNNING, STATUS_DIVERGED_NONFINITE, STATUS_DIVERGED_TILT = 0, 1, 2
 
 _CACHE = True
+_OPTS = dict(cache=_CACHE, error_model="numpy")  # numpy error model: no divide-by-zero branch
+
+# ---- physics block layout: one buffer of NROW rows x W lanes per block ------------------
+W = 8  # lanes (agents) per block
+LANE_QUANTUM = 4  # a block computes a multiple of 4 lanes (pad lanes copy a real agent)
+R_X, R_XT, R_K1, R_K2, R_K3, R_K4, R_U, R_PAR = 0, 12, 24, 36, 48, 60, 72, 76  # row offsets
+NROW = 81  # 12 x, 12 stage state, 4 x 12 slopes, 4 inputs, 5 parameters (m, Ixx, Iyy, Izz, g)
+
+#: arguments up to this magnitude (rad) use the vectorizable polynomial sin/cos; the
+#: reduction is exact for |x| < 2^20 pi/2 ~ 1.6e6, so this leaves a wide margin
+SINCOS_FAST_MAX = 1.0e5
+
+# fdlibm (Sun Microsystems, 1993) constants: pi/2 split for Cody-Waite, kernel polynomials
+_INV_PIO2 = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e00  # first 33 bits of pi/2
+_PIO2_2 = 6.07710050630396597660e-11  # next 33 bits
+_PIO2_2T = 2.02226624879595063154e-21  # pi/2 - (_PIO2_1 + _PIO2_2)
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
 
 
-@nb.njit(cache=_CACHE, inline="always")
-def _rhs(x, u, m, ixx, iyy, izz, g, out):
-    """Eq. (3): x_dot for one agent. x (12,), u (4,), out (12,)."""
+@nb.njit(inline="always", **_OPTS)
+def _sincos(x):
+    """(sin x, cos x), branch-free, max error 1 ulp for |x| <= SINCOS_FAST_MAX.
+
+    Reduction x = n pi/2 + y, |y| <= pi/4, with pi/2 in 33 + 33 + 53 bits (fdlibm
+    ``__ieee754_rem_pio2``, second iteration, always taken); then fdlibm's kernels; then
+    the quadrant n mod 4 picks and signs the pair. Branches are selects, so it vectorizes.
+    """
+    fn = math.floor(x * _INV_PIO2 + 0.5)
+    t = x - fn * _PIO2_1  # exact: fn * _PIO2_1 has <= 53 bits, t and x are close
+    w = fn * _PIO2_2
+    r = t - w
+    w = fn * _PIO2_2T - ((t - r) - w)
+    y = r - w
+    z = y * y
+    s = y + (z * y) * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    rr = z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
+    hz = 0.5 * z
+    ww = 1.0 - hz
+    c = ww + (((1.0 - ww) - hz) + z * rr)
+    q = fn - 4.0 * math.floor(fn * 0.25)  # n mod 4 in {0, 1, 2, 3}
+    odd = (q == 1.0) | (q == 3.0)
+    ss = c if odd else s
+    cc = s if odd else c
+    ss = -ss if q >= 2.0 else ss
+    cc = -cc if (q == 1.0) | (q == 2.0) else cc
+    return ss, cc
+
+
+@nb.njit(inline="always", **_OPTS)
+def _sincos_any(x):
+    """:func:`_sincos` where it is valid, libm beyond (the scalar fallback)."""
+    if abs(x) > SINCOS_FAST_MAX:
+        return math.sin(x), math.cos(x)
+    return _sincos(x)
+
+
+@nb.njit(**_OPTS)
+def sincos_py(x, out_s, out_c):
+    """Test hook: the physics' sin/cos of every element of x (1-D)."""
+    for i in range(x.shape[0]):
+        out_s[i], out_c[i] = _sincos_any(x[i])
+
+
+@nb.njit(inline="always", **_OPTS)
+def _rhs_core(B, xo, o, l, sf, cf, st, ct, sp, cp):
+    """Eq. (3) for lane l: x_dot into rows ``o`` from the state at rows ``xo``."""
+    fd = B[xo + 9 * W]
+    td = B[xo + 10 * W]
+    pd = B[xo + 11 * W]
+    po = R_PAR * W + l
+    m = B[po]
+    ixx = B[po + W]
+    iyy = B[po + 2 * W]
+    izz = B[po + 3 * W]
+    g = B[po + 4 * W]
+    uo = R_U * W + l
+    u0 = B[uo]
+    f = u0 / m
+    B[o] = B[xo + 3 * W]
+    B[o + W] = B[xo + 4 * W]
+    B[o + 2 * W] = B[xo + 5 * W]
+    B[o + 3 * W] = (sp * sf + cp * cf * st) * f  # R e3 F / m  (eq. 5)
+    B[o + 4 * W] = (cf * sp * st - cp * sf) * f
+    B[o + 5 * W] = (ct * cf * u0 - m * g) / m  # exact zero at hover
+    B[o + 6 * W] = fd
+    B[o + 7 * W] = td
+    B[o + 8 * W] = pd
+    # eq. (6): Omega = T Theta_dot
+    p = fd - st * pd
+    q = cf * td + ct * sf * pd
+    r = -sf * td + ct * cf * pd
+    # eq. (3): J Omega_dot = tau - Omega x J Omega
+    pdot = (B[uo + W] - (izz - iyy) * q * r) / ixx
+    qdot = (B[uo + 2 * W] - (ixx - izz) * r * p) / iyy
+    rdot = (B[uo + 3 * W] - (iyy - ixx) * p * q) / izz
+    # Theta_dd = T^-1 (Omega_dot - T_dot Theta_dot)
+    b0 = pdot + ct * td * pd
+    b1 = qdot - (-sf * fd * td + (-st * td * sf + ct * cf * fd) * pd)
+    b2 = rdot - (-cf * fd * td + (-st * td * cf - ct * sf * fd) * pd)
+    y2 = (sf * b1 + cf * b2) / ct
+    B[o + 9 * W] = b0 + st * y2
+    B[o + 10 * W] = cf * b1 - sf * b2
+    B[o + 11 * W] = y2
+
+
+@nb.njit(inline="always", **_OPTS)
+def _rhs_fast(B, src, dst, nl):
+    for l in range(nl):
+        xo = src * W + l
+        sf, cf = _sincos(B[xo + 6 * W])
+        st, ct = _sincos(B[xo + 7 * W])
+        sp, cp = _sincos(B[xo + 8 * W])
+        _rhs_core(B, xo, dst * W + l, l, sf, cf, st, ct, sp, cp)
+
+
+@nb.njit(**_OPTS)
+def _rhs_slow(B, src, dst, nl):
+    for l in range(nl):
+        xo = src * W + l
+        sf, cf = _sincos_any(B[xo + 6 * W])
+        st, ct = _sincos_any(B[xo + 7 * W])
+        sp, cp = _sincos_any(B[xo + 8 * W])
+        _rhs_core(B, xo, dst * W + l, l, sf, cf, st, ct, sp, cp)
+
+
+@nb.njit(inline="always", **_OPTS)
+def _rhs_block(B, src, dst, nl):
+    """x_dot of lanes [0, nl) of a block, rows src -> rows dst."""
+    big = False
+    for l in range(nl):
+        for a in range(6, 9):
+            if abs(B[(src + a) * W + l]) > SINCOS_FAST_MAX:
+                big = True
+    if big:
+        _rhs_slow(B, src, dst, nl)
+    else:
+        _rhs_fast(B, src, dst, nl)
+
+
+@nb.njit(**_OPTS)
+def _rk4_block(B, dt, nsub, nl):
+    """``nsub`` classic RK4 steps of size dt of lanes [0, nl), input held (zero-order hold)."""
+    h2 = 0.5 * dt
+    h6 = dt / 6.0
+    for _ in range(nsub):
+        _rhs_block(B, R_X, R_K1, nl)
+        for i in range(12 * W):
+            B[R_XT * W + i] = B[R_X * W + i] + h2 * B[R_K1 * W + i]
+        _rhs_block(B, R_XT, R_K2, nl)
+        for i in range(12 * W):
+            B[R_XT * W + i] = B[R_X * W + i] + h2 * B[R_K2 * W + i]
+        _rhs_block(B, R_XT, R_K3, nl)
+        for i in range(12 * W):
+            B[R_XT * W + i] = B[R_X * W + i] + dt * B[R_K3 * W + i]
+        _rhs_block(B, R_XT, R_K4, nl)
+        for i in range(12 * W):
+            B[R_X * W + i] = B[R_X * W + i] + h6 * (B[R_K1 * W + i] + 2.0 * B[R_K2 * W + i] + 2.0 * B[R_K3 * W + i] + B[R_K4 * W + i])
+
+
+# ---- latency path: one agent at a time with libm (teams of fewer than LANE_QUANTUM) ----
+@nb.njit(inline="always", **_OPTS)
+def _rhs_scalar(x, u, m, ixx, iyy, izz, g, out):
+    """Eq. (3): x_dot for one agent, libm sin/cos. x (12,), u (4,), out (12,)."""
     sf, cf = math.sin(x[6]), math.cos(x[6])
     st, ct = math.sin(x[7]), math.cos(x[7])
     sp, cp = math.sin(x[8]), math.cos(x[8])
@@ -70,15 +257,12 @@ def _rhs(x, u, m, ixx, iyy, izz, g, out):
     out[6] = fd
     out[7] = td
     out[8] = pd
-    # eq. (6): Omega = T Theta_dot
-    p = fd - st * pd
+    p = fd - st * pd  # eq. (6)
     q = cf * td + ct * sf * pd
     r = -sf * td + ct * cf * pd
-    # eq. (3): J Omega_dot = tau - Omega x J Omega
-    pdot = (u[1] - (izz - iyy) * q * r) / ixx
+    pdot = (u[1] - (izz - iyy) * q * r) / ixx  # eq. (3)
     qdot = (u[2] - (ixx - izz) * r * p) / iyy
     rdot = (u[3] - (iyy - ixx) * p * q) / izz
-    # Theta_dd = T^-1 (Omega_dot - T_dot Theta_dot)
     b0 = pdot + ct * td * pd
     b1 = qdot - (-sf * fd * td + (-st * td * sf + ct * cf * fd) * pd)
     b2 = rdot - (-cf * fd * td + (-st * td * cf - ct * sf * fd) * pd)
@@ -88,53 +272,103 @@ def _rhs(x, u, m, ixx, iyy, izz, g, out):
     out[11] = y2
 
 
-@nb.njit(cache=_CACHE)
-def _rk4_hold(x, u, m, ixx, iyy, izz, g, dt, nsub, k1, k2, k3, k4, xt):
-    """``nsub`` classic RK4 steps of size dt with the input held (zero-order hold)."""
+@nb.njit(**_OPTS)
+def _rk4_scalar(x, u, m, ixx, iyy, izz, g, dt, nsub, S):
+    """``nsub`` RK4 steps of one agent, input held; S (5, 12) scratch (k1..k4, stage state)."""
     h2 = 0.5 * dt
     h6 = dt / 6.0
+    k1, k2, k3, k4, xt = S[0], S[1], S[2], S[3], S[4]
     for _ in range(nsub):
-        _rhs(x, u, m, ixx, iyy, izz, g, k1)
+        _rhs_scalar(x, u, m, ixx, iyy, izz, g, k1)
         for j in range(12):
             xt[j] = x[j] + h2 * k1[j]
-        _rhs(xt, u, m, ixx, iyy, izz, g, k2)
+        _rhs_scalar(xt, u, m, ixx, iyy, izz, g, k2)
         for j in range(12):
             xt[j] = x[j] + h2 * k2[j]
-        _rhs(xt, u, m, ixx, iyy, izz, g, k3)
+        _rhs_scalar(xt, u, m, ixx, iyy, izz, g, k3)
         for j in range(12):
             xt[j] = x[j] + dt * k3[j]
-        _rhs(xt, u, m, ixx, iyy, izz, g, k4)
+        _rhs_scalar(xt, u, m, ixx, iyy, izz, g, k4)
         for j in range(12):
             x[j] = x[j] + h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
-@nb.njit(cache=_CACHE)
-def rk4_hold_py(x, u, m, ixx, iyy, izz, g, dt, nsub):
-    """Test hook: integrate one agent, returns the new state."""
+@nb.njit(**_OPTS)
+def rk4_hold_scalar_py(x, u, m, ixx, iyy, izz, g, dt, nsub):
+    """Test hook: the latency path's integrator on one agent, returns the new state."""
     xx = x.copy()
-    k1 = np.empty(12)
-    k2 = np.empty(12)
-    k3 = np.empty(12)
-    k4 = np.empty(12)
-    xt = np.empty(12)
-    _rk4_hold(xx, u, m, ixx, iyy, izz, g, dt, nsub, k1, k2, k3, k4, xt)
+    _rk4_scalar(xx, u, m, ixx, iyy, izz, g, dt, nsub, np.empty((5, 12)))
     return xx
 
 
-@nb.njit(cache=_CACHE)
-def rhs_py(x, u, m, ixx, iyy, izz, g):
-    """Test hook: x_dot of one agent."""
+@nb.njit(inline="always", **_OPTS)
+def _lanes(N, b):
+    """(first agent, real lanes, computed lanes) of block b of a team of N."""
+    i0 = b * W
+    nreal = min(W, N - i0)
+    ncomp = min(W, ((nreal + LANE_QUANTUM - 1) // LANE_QUANTUM) * LANE_QUANTUM)
+    return i0, nreal, ncomp
+
+
+@nb.njit(inline="always", **_OPTS)
+def _gather(B, X, U, P, i0, nreal, ncomp):
+    for l in range(ncomp):
+        i = i0 + min(l, nreal - 1)  # pad lanes copy the block's last agent
+        for j in range(12):
+            B[(R_X + j) * W + l] = X[i, j]
+        for c in range(4):
+            B[(R_U + c) * W + l] = U[i, c]
+        B[R_PAR * W + l] = P[i, P_M]
+        B[(R_PAR + 1) * W + l] = P[i, P_IXX]
+        B[(R_PAR + 2) * W + l] = P[i, P_IYY]
+        B[(R_PAR + 3) * W + l] = P[i, P_IZZ]
+        B[(R_PAR + 4) * W + l] = P[i, P_G]
+
+
+@nb.njit(**_OPTS)
+def _lane_buffer(x, u, m, ixx, iyy, izz, g):
+    B = np.zeros(NROW * W)
+    for l in range(W):
+        for j in range(12):
+            B[(R_X + j) * W + l] = x[j]
+        for c in range(4):
+            B[(R_U + c) * W + l] = u[c]
+        B[R_PAR * W + l] = m
+        B[(R_PAR + 1) * W + l] = ixx
+        B[(R_PAR + 2) * W + l] = iyy
+        B[(R_PAR + 3) * W + l] = izz
+        B[(R_PAR + 4) * W + l] = g
+    return B
+
+
+@nb.njit(**_OPTS)
+def rk4_hold_py(x, u, m, ixx, iyy, izz, g, dt, nsub):
+    """Test hook: integrate one agent with the engine's block integrator, returns the new state."""
+    B = _lane_buffer(x, u, m, ixx, iyy, izz, g)
+    _rk4_block(B, dt, nsub, LANE_QUANTUM)
     out = np.empty(12)
-    _rhs(x, u, m, ixx, iyy, izz, g, out)
+    for j in range(12):
+        out[j] = B[(R_X + j) * W]
     return out
 
 
-@nb.njit(cache=_CACHE, inline="always")
+@nb.njit(**_OPTS)
+def rhs_py(x, u, m, ixx, iyy, izz, g):
+    """Test hook: x_dot of one agent (the engine's block right-hand side)."""
+    B = _lane_buffer(x, u, m, ixx, iyy, izz, g)
+    _rhs_block(B, R_X, R_K1, LANE_QUANTUM)
+    out = np.empty(12)
+    for j in range(12):
+        out[j] = B[(R_K1 + j) * W]
+    return out
+
+
+@nb.njit(inline="always", **_OPTS)
 def _wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@nb.njit(cache=_CACHE, inline="always")
+@nb.njit(inline="always", **_OPTS)
 def _sat(a, b):
     """sigma_b(a) = sign(a) min(|a|, b) (Notations)."""
     if a > b:
@@ -144,7 +378,7 @@ def _sat(a, b):
     return a
 
 
-@nb.njit(cache=_CACHE)
+@nb.njit(**_OPTS)
 def _true_derivs(x, u, m, ixx, iyy, izz, g, out):
     """Derivatives 0..4 of the position under the held input (the ``ideal`` oracle).
 
@@ -189,14 +423,14 @@ def _true_derivs(x, u, m, ixx, iyy, izz, g, out):
     out[4, 2] = f * (R20 * w2x + R21 * w2y + R22 * w2z)
 
 
-@nb.njit(cache=_CACHE)
+@nb.njit(**_OPTS)
 def true_derivs_py(x, u, m, ixx, iyy, izz, g):
     out = np.empty((5, 3))
     _true_derivs(x, u, m, ixx, iyy, izz, g, out)
     return out
 
 
-@nb.njit(cache=_CACHE)
+@nb.njit(**_OPTS)
 def _torque_map(x, t0, t1, t2, ixx, iyy, izz, out_u):
     """Corrected eq. (12): tau = J (T tau_bar + T_dot Theta_dot) + Omega x J Omega."""
     sf, cf = math.sin(x[6]), math.cos(x[6])
@@ -213,12 +447,13 @@ def _torque_map(x, t0, t1, t2, ixx, iyy, izz, out_u):
     out_u[3] = izz * od2 + (iyy - ixx) * p * q
 
 
-@nb.njit(cache=_CACHE)
-def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP, FF, ZREC):
+@nb.njit(**_OPTS)
+def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP, FF, ZREC, GV, FFL, ZN):
     """One control update of agent i (guidance (30), observer (20), feedforward (33-34), law).
 
     Writes U[i] (inputs, after actuator limits), GP[i] (guidance position), FF[i] (4, 3)
     feedforward used and ZREC[i] (3, 5) the observer estimate used (before its update).
+    GV[i] (3), FFL[i] (4, 3) and ZN[i] (5) are scratch rows: no allocation per agent.
     """
     x = MEAS[i]
     lead = P[i, P_LEADER]
@@ -227,8 +462,6 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
     e = indptr[i + 1]
     denom = (e - s) + lead
     # ---- eq. (30): guidance from neighbours' measured positions ----
-    gp = np.zeros(3)
-    gv = np.zeros(3)
     measvel = P[i, P_MEASVEL] > 0.5
     for a in range(3):
         acc_p = 0.0
@@ -241,9 +474,8 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
         if lead > 0.5:
             acc_p += REF[ridx, k, 0, a] + P[i, P_OFF + a]
             acc_v += REF[ridx, k, 1, a]
-        gp[a] = acc_p / denom
-        gv[a] = acc_v / denom if measvel else 0.0
-        GP[i, a] = gp[a]
+        GP[i, a] = acc_p / denom
+        GV[i, a] = acc_v / denom if measvel else 0.0
     if lead > 0.5:
         yd0 = REF[ridx, k, 0, 3]
         yd1 = REF[ridx, k, 1, 3]
@@ -253,14 +485,18 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
         yd1 = 0.0
         yd2 = 0.0
     # ---- feedforward of the derivatives of the guidance vector ----
-    ff = np.zeros((4, 3))
+    ff = FF[i]
+    for o in range(4):
+        for a in range(3):
+            ff[o, a] = 0.0
     mode = int(P[i, P_FF])
     if mode == FF_OBSERVER or mode == FF_SATURATED:
         saturate = mode == FF_SATURATED and t <= P[i, P_TCONV]
         if k == 0 and P[i, P_OBSINIT] > 0.5:
             for a in range(3):
-                Z[i, a, 0] = gp[a]
-                Z[i, a, 1] = gv[a] if measvel else 0.0
+                Z[i, a, 0] = GP[i, a]
+                Z[i, a, 1] = GV[i, a] if measvel else 0.0
+        zn = ZN[i]
         for a in range(3):
             for o in range(5):
                 ZREC[i, a, o] = Z[i, a, o]
@@ -270,14 +506,13 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
                     val = _sat(val, P[i, P_B + o])  # eq. (33) with bounds (34)
                 ff[o, a] = val
             # eq. (20), discretized: z(k+1) = Ad z(k) + Bd y(k)
-            znew = np.empty(5)
             for r in range(5):
-                acc = BD[i, r, 0] * gp[a] + BD[i, r, 1] * gv[a]
+                acc = BD[i, r, 0] * GP[i, a] + BD[i, r, 1] * GV[i, a]
                 for c in range(5):
                     acc += AD[i, r, c] * Z[i, a, c]
-                znew[r] = acc
+                zn[r] = acc
             for r in range(5):
-                Z[i, a, r] = znew[r]
+                Z[i, a, r] = zn[r]
     elif mode == FF_IDEAL:
         for a in range(3):
             for o in range(4):
@@ -287,36 +522,35 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
                 if lead > 0.5:
                     acc += REF[ridx, k, o + 1, a]
                 ff[o, a] = acc / denom
-    for o in range(4):
-        for a in range(3):
-            FF[i, o, a] = ff[o, a]
     # ---- control law ----
     m = P[i, P_M]
     g = P[i, P_G]
     ixx, iyy, izz = P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ]
     law = int(P[i, P_LAW])
-    u = np.empty(4)
+    u = U[i]
     k1z, k2z = P[i, P_KZ1], P[i, P_KZ2]
-    if law == LAW_CASCADED and P[i, P_CASCFF] < 0.5:
-        for o in range(4):
-            for a in range(3):
-                ff[o, a] = 0.0
+    fl = FFL[i]  # the feedforward the law uses (the cascaded baseline may drop it)
+    drop = law == LAW_CASCADED and P[i, P_CASCFF] < 0.5
+    for o in range(4):
+        for a in range(3):
+            fl[o, a] = 0.0 if drop else ff[o, a]
+    gp0, gp1, gp2 = GP[i, 0], GP[i, 1], GP[i, 2]
     # eq. (10): altitude
-    ez = x[2] - gp[2]
-    ezd = x[5] - ff[0, 2]
-    vz = ff[1, 2] - k2z * ezd - k1z * ez
-    z3 = ff[2, 2] - k2z * (vz - ff[1, 2]) - k1z * ezd
-    z4 = ff[3, 2] - k2z * (z3 - ff[2, 2]) - k1z * (vz - ff[1, 2])
-    u[0] = m * (vz + g) / (math.cos(x[7]) * math.cos(x[6]))
+    ez = x[2] - gp2
+    ezd = x[5] - fl[0, 2]
+    vz = fl[1, 2] - k2z * ezd - k1z * ez
+    z3 = fl[2, 2] - k2z * (vz - fl[1, 2]) - k1z * ezd
+    z4 = fl[3, 2] - k2z * (z3 - fl[2, 2]) - k1z * (vz - fl[1, 2])
+    u0 = m * (vz + g) / (math.cos(x[7]) * math.cos(x[6]))
     if law == LAW_CASCADED:
         kp, kd = P[i, P_KP], P[i, P_KD]
-        axd = ff[1, 0] + kp * (gp[0] - x[0]) + kd * (ff[0, 0] - x[3])
-        ayd = ff[1, 1] + kp * (gp[1] - x[1]) + kd * (ff[0, 1] - x[4])
-        W = vz + g
+        axd = fl[1, 0] + kp * (gp0 - x[0]) + kd * (fl[0, 0] - x[3])
+        ayd = fl[1, 1] + kp * (gp1 - x[1]) + kd * (fl[0, 1] - x[4])
+        Wz = vz + g
         c, sn = math.cos(x[8]), math.sin(x[8])
         num_t = axd * c + ayd * sn
-        th_d = math.atan2(num_t, W)  # (A3)
-        ph_d = math.atan2(axd * sn - ayd * c, math.hypot(num_t, W))
+        th_d = math.atan2(num_t, Wz)  # (A3)
+        ph_d = math.atan2(axd * sn - ayd * c, math.hypot(num_t, Wz))
         mt = P[i, P_MAXTILT]
         th_d = min(max(th_d, -mt), mt)
         ph_d = min(max(ph_d, -mt), mt)
@@ -337,11 +571,11 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
             jx = g * x[10]
             jy = -g * x[9]
             A11 = A12 = A21 = A22 = zx = zy = 0.0
-        kx = P[i, P_KX:P_KX + 4]
-        ky = P[i, P_KY:P_KY + 4]
+        kx0, kx1, kx2, kx3 = P[i, P_KX], P[i, P_KX + 1], P[i, P_KX + 2], P[i, P_KX + 3]
+        ky0, ky1, ky2, ky3 = P[i, P_KY], P[i, P_KY + 1], P[i, P_KY + 2], P[i, P_KY + 3]
         # eqs. (14)/(17)/(33)
-        v1 = ff[3, 0] - kx[3] * (jx - ff[2, 0]) - kx[2] * (ax - ff[1, 0]) - kx[1] * (x[3] - ff[0, 0]) - kx[0] * (x[0] - gp[0])
-        v2 = ff[3, 1] - ky[3] * (jy - ff[2, 1]) - ky[2] * (ay - ff[1, 1]) - ky[1] * (x[4] - ff[0, 1]) - ky[0] * (x[1] - gp[1])
+        v1 = fl[3, 0] - kx3 * (jx - fl[2, 0]) - kx2 * (ax - fl[1, 0]) - kx1 * (x[3] - fl[0, 0]) - kx0 * (x[0] - gp0)
+        v2 = fl[3, 1] - ky3 * (jy - fl[2, 1]) - ky2 * (ay - fl[1, 1]) - ky1 * (x[4] - fl[0, 1]) - ky0 * (x[1] - gp1)
         if law == LAW_EXACT:
             # eq. (15): [phi_dd, theta_dd] = A^-1 (v - zeta)
             r1 = v1 - zx
@@ -354,41 +588,67 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
             t1 = v1 / g
     _torque_map(x, t0, t1, t2, ixx, iyy, izz, u)
     # actuator limits
-    u[0] = min(max(u[0], P[i, P_FMIN]), P[i, P_FMAX])
+    u[0] = min(max(u0, P[i, P_FMIN]), P[i, P_FMAX])
     for a in range(3):
         lim = P[i, P_TQX + a]
         u[1 + a] = min(max(u[1 + a], -lim), lim)
-    for a in range(4):
-        U[i, a] = u[a]
+
+
+@nb.njit(inline="always", **_OPTS)
+def _check_agent(X, i, tilt_cos_min, FAIL):
+    """Divergence checks of agent i after its physics step."""
+    ok = True
+    for j in range(12):
+        if not math.isfinite(X[i, j]):
+            ok = False
+    if not ok:
+        FAIL[i] = STATUS_DIVERGED_NONFINITE
+    elif math.cos(X[i, 6]) * math.cos(X[i, 7]) < tilt_cos_min:
+        FAIL[i] = STATUS_DIVERGED_TILT
 
 
 def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indices, AD, BD, REF,
-                  NOISE, rec_every, rec_start, REC_X, REC_U, REC_GP, REC_FF, REC_Z, rec_est, tilt_cos_min, FAIL):
+                  NOISE, rec_every, rec_start, REC_X, REC_U, REC_GP, REC_FF, REC_Z, rec_est, tilt_cos_min, FAIL,
+                  scalar_physics):
     """Advance the team by ``n_steps`` control periods starting at global control step k0.
 
-    Returns (status, steps_done, n_records_written). ``FAIL`` (n,) gets per-agent codes.
+    ``scalar_physics``: integrate agent by agent with libm (the latency path, for runs of
+    fewer than LANE_QUANTUM agents: a block would compute mostly padding) instead of in
+    vectorized blocks. The caller decides by the agents per run, not the team size, so a
+    run gives the same bits alone or in a batch.
+
+    Records control step k (state before its physics, input just computed) into row
+    ``n_rec`` of the REC_* arrays when ``(k - rec_start) % rec_every == 0``. Returns
+    (status, steps_done, n_records_written). ``FAIL`` (n,) gets per-agent codes.
     """
     n = X.shape[0]
-    MEAS = np.empty_like(X)
-    GP = np.empty((n, 3))
-    FF = np.empty((n, 4, 3))
-    ZREC = np.zeros((n, 3, 5))
     use_noise = NOISE.shape[0] > 0
+    MEAS = np.empty_like(X) if use_noise else X  # noise-free sensors read the state itself
+    GP = np.empty((n, 3))
+    GV = np.empty((n, 3))
+    FF = np.empty((n, 4, 3))
+    FFL = np.empty((n, 4, 3))
+    ZN = np.empty((n, 5))
+    ZREC = np.zeros((n, 3, 5))
+    nblocks = (n + W - 1) // W
+    BLK = np.empty((0 if scalar_physics else nblocks, NROW * W))
+    SCR = np.empty((n if scalar_physics else 0, 5, 12))
     n_rec = 0
     status = STATUS_RUNNING
     for step in range(n_steps):
         k = k0 + step
         t = k * dt_ctrl
         # sensors
-        for i in nb.prange(n):
-            for j in range(12):
-                MEAS[i, j] = X[i, j] + (NOISE[step, i, j] if use_noise else 0.0)
+        if use_noise:
+            for i in nb.prange(n):
+                for j in range(12):
+                    MEAS[i, j] = X[i, j] + NOISE[step, i, j]
         # the ideal oracle: true derivatives of every agent under its held input
         if DER.shape[0] > 0:
             for i in nb.prange(n):
                 _true_derivs(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], DER[i])
         for i in nb.prange(n):
-            _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP, FF, ZREC)
+            _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP, FF, ZREC, GV, FFL, ZN)
         if (k - rec_start) % rec_every == 0 and k >= rec_start:
             r = n_rec
             for i in nb.prange(n):
@@ -407,22 +667,21 @@ def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indic
                             REC_Z[r, i, a, o] = ZREC[i, a, o]
             n_rec += 1
         # physics, zero-order hold
-        for i in nb.prange(n):
-            k1 = np.empty(12)
-            k2 = np.empty(12)
-            k3 = np.empty(12)
-            k4 = np.empty(12)
-            xt = np.empty(12)
-            xi = X[i]
-            _rk4_hold(xi, U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub, k1, k2, k3, k4, xt)
-            ok = True
-            for j in range(12):
-                if not math.isfinite(xi[j]):
-                    ok = False
-            if not ok:
-                FAIL[i] = STATUS_DIVERGED_NONFINITE
-            elif math.cos(xi[6]) * math.cos(xi[7]) < tilt_cos_min:
-                FAIL[i] = STATUS_DIVERGED_TILT
+        if scalar_physics:
+            for i in nb.prange(n):
+                _rk4_scalar(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub, SCR[i])
+                _check_agent(X, i, tilt_cos_min, FAIL)
+        else:
+            # in blocks of W agents (structure of arrays, vectorized across the lanes)
+            for b in nb.prange(nblocks):
+                B = BLK[b]
+                i0, nreal, ncomp = _lanes(n, b)
+                _gather(B, X, U, P, i0, nreal, ncomp)
+                _rk4_block(B, dt, nsub, ncomp)
+                for l in range(nreal):
+                    for j in range(12):
+                        X[i0 + l, j] = B[(R_X + j) * W + l]
+                    _check_agent(X, i0 + l, tilt_cos_min, FAIL)
         for i in range(n):
             if FAIL[i] != 0:
                 status = FAIL[i]
@@ -431,5 +690,19 @@ def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indic
     return status, n_steps, n_rec
 
 
-advance_serial = nb.njit(cache=_CACHE)(_advance_impl)
-advance_parallel = nb.njit(cache=_CACHE, parallel=True)(_advance_impl)
+def _named_copy(f, name):
+    """``f`` under another ``__qualname__``.
+
+    numba's on-disk cache names its files after the qualname and first line and keys the
+    entries by signature and bytecode, not by the ``parallel`` flag: compiling the same
+    function twice, serial and parallel, makes the two share one cache entry, and
+    whichever was compiled first is then loaded for both (the parallel kernel ran serially).
+    """
+    g = types.FunctionType(f.__code__, f.__globals__, name, f.__defaults__, f.__closure__)
+    g.__qualname__ = name
+    g.__doc__ = f.__doc__
+    return g
+
+
+advance_serial = nb.njit(**_OPTS)(_named_copy(_advance_impl, "advance_serial"))
+advance_parallel = nb.njit(parallel=True, **_OPTS)(_named_copy(_advance_impl, "advance_parallel"))

@@ -43,6 +43,14 @@ class ExitStatus(str, enum.Enum):
 
 #: teams at least this large use the parallel kernel when sim.parallel = "auto"
 PARALLEL_MIN_AGENTS = 256
+#: agent physics steps per compiled call (about 0.1-0.2 s of work: progress and Ctrl-C granularity)
+CHUNK_AGENT_STEPS = 3_000_000
+#: bytes of sensor noise drawn per compiled call
+NOISE_CHUNK_BYTES = 32 << 20
+#: bytes of records held in memory between writes when streaming (``Simulator.stream_to``)
+STREAM_CHUNK_BYTES = 64 << 20
+#: refuse in-memory recording that would take more than this fraction of MemAvailable
+RECORD_MEMORY_FRACTION = 0.5
 _LAWS = {"exact": K.LAW_EXACT, "small-angle": K.LAW_SMALL, "cascaded": K.LAW_CASCADED}
 _FF = {"none": K.FF_NONE, "observer": K.FF_OBSERVER, "observer-saturated": K.FF_SATURATED, "ideal": K.FF_IDEAL}
 
@@ -212,31 +220,53 @@ class Simulator:
 
     # ---------------------------------------------------------------------------------
     def _run_numba(self):
+        """Compiled backend: set up the kernel's arrays, call it in chunks, assemble the Result.
+
+        Memory: records are kept every ``sim.record_every`` control periods only (the
+        record arrays hold ``n_steps // record_every + 2`` samples; ``sim.record_estimates
+        = false`` drops the feedforward and estimate arrays). Without streaming, a run
+        whose records would take more than ``RECORD_MEMORY_FRACTION`` of the available
+        memory is refused up front with the fixes named.
+
+        Streaming: if the simulator has a ``stream_to`` attribute (a path; set it on the
+        instance, ``sim = Simulator(sc); sim.stream_to = "run.nc"``), the records go to that
+        NetCDF file in chunks of about ``STREAM_CHUNK_BYTES`` (see
+        :mod:`flatform.sim._stream`) and the returned Result reads the file lazily, so the
+        memory used no longer grows with the run's length.
+        """
         from ..results import make_result
 
         n, R = self.n_agents, self.n_runs
         N = n * R
-        P = np.zeros((N, K.NP))
-        AD = np.zeros((N, 5, 5))
+        P = np.empty((N, K.NP))
+        AD = np.empty((N, 5, 5))
         BD = np.zeros((N, 5, 2))
-        X = np.zeros((N, 12))
-        indptr = [0]
-        indices: list[int] = []
+        X = np.empty((N, 12))
+        ip_parts = [np.zeros(1, dtype=np.int64)]
+        ix_parts = [np.zeros(0, dtype=np.int64)]
+        nnz = 0
         for r, b in enumerate(self.built):
             sc = b.scenario
             L = observer_gain(sc)
             Ad, Bd = obs.discretize(L, sc.observer.measured, sc.sim.control_period, sc.observer.discretization)
             ip, ix = b.topology.csr()
             base = r * n
+            rows: dict[tuple[int, bool], np.ndarray] = {}  # one parameter row per (vehicle, leader)
             for i in range(n):
-                P[base + i] = _param_row(sc, b.vehicles[i], bool(b.topology.is_leader[i]), b.offsets[i], r)
-                AD[base + i] = Ad
-                BD[base + i, :, : Bd.shape[1]] = Bd
-                X[base + i] = b.x0[i]
-            indices.extend((ix + base).tolist())
-            indptr.extend((ip[1:] + len(indices) - len(ix)).tolist())
-        indptr_a = np.asarray(indptr, dtype=np.int64)
-        indices_a = np.asarray(indices, dtype=np.int64)
+                v, lead = b.vehicles[i], bool(b.topology.is_leader[i])
+                row = rows.get((id(v), lead))
+                if row is None:
+                    row = rows[(id(v), lead)] = _param_row(sc, v, lead, np.zeros(3), r)
+                P[base + i] = row
+            P[base:base + n, K.P_OFF:K.P_OFF + 3] = b.offsets
+            AD[base:base + n] = Ad
+            BD[base:base + n, :, : Bd.shape[1]] = Bd
+            X[base:base + n] = b.x0
+            ix_parts.append(np.asarray(ix, dtype=np.int64) + base)
+            ip_parts.append(np.asarray(ip[1:], dtype=np.int64) + nnz)
+            nnz += len(ix)
+        indptr_a = np.concatenate(ip_parts)
+        indices_a = np.concatenate(ix_parts)
         REF = self._reference_samples()
         U = np.zeros((N, 4))
         U[:, 0] = P[:, K.P_M] * P[:, K.P_G]
@@ -245,13 +275,34 @@ class Simulator:
         DER = np.zeros((N if need_der else 0, 5, 3))
         s0 = self.scenarios[0].sim
         rec_every = s0.record_every
-        n_rec_total = (self.n_steps - 1) // rec_every + 1 + 1  # + final state
         rec_est = s0.record_estimates
-        REC_X = np.full((n_rec_total, N, 12), np.nan)
-        REC_U = np.full((n_rec_total, N, 4), np.nan)
-        REC_GP = np.full((n_rec_total, N, 3), np.nan)
-        REC_FF = np.full((n_rec_total if rec_est else 1, N, 4, 3), np.nan)
-        REC_Z = np.full((n_rec_total if rec_est else 1, N, 3, 5), np.nan)
+        n_rec_total = (self.n_steps - 1) // rec_every + 1 + 1  # + final state
+        rec_bytes = N * 8 * (12 + 4 + 3 + (12 + 15 if rec_est else 0))  # one record
+        stream_to = getattr(self, "stream_to", None)
+        if stream_to is None:
+            cap = n_rec_total
+            try:
+                with open("/proc/meminfo") as fh:
+                    avail = next(int(line.split()[1]) * 1024 for line in fh if line.startswith("MemAvailable:"))
+            except (OSError, StopIteration, ValueError):
+                avail = 0
+            if avail and cap * rec_bytes > RECORD_MEMORY_FRACTION * avail:
+                raise ParameterError(
+                    f"recording {N} agents x {cap} samples needs {cap * rec_bytes / 2**30:.1f} GiB, more than "
+                    f"{RECORD_MEMORY_FRACTION:.0%} of the {avail / 2**30:.1f} GiB available; raise sim.record_every "
+                    f"(now {rec_every}), set sim.record_estimates = false, or stream to disk with "
+                    "Simulator(...).stream_to = 'run.nc'"
+                )
+        else:
+            from ._stream import RecordStream
+
+            cap = max(1, min(n_rec_total, STREAM_CHUNK_BYTES // rec_bytes))  # records held in memory
+            stream = RecordStream(stream_to, self)
+        REC_X = np.empty((cap, N, 12))
+        REC_U = np.empty((cap, N, 4))
+        REC_GP = np.empty((cap, N, 3))
+        REC_FF = np.empty((cap if rec_est else 1, N, 4, 3))
+        REC_Z = np.empty((cap if rec_est else 1, N, 3, 5))
         FAIL = np.zeros(N, dtype=np.int64)
         std = np.stack([_noise_std(b.scenario) for b in self.built])  # (R, 12)
         noisy = bool(np.any(std > 0))
@@ -259,14 +310,30 @@ class Simulator:
         tilt_cos = math.cos(math.radians(s0.tilt_limit_deg))
         par = s0.parallel == "on" or (s0.parallel == "auto" and N >= PARALLEL_MIN_AGENTS)
         kernel = K.advance_parallel if par else K.advance_serial
-        chunk = max(1, min(self.n_steps, int(2e6 // max(N, 1)) if noisy else 250))
-        chunk = max(1, min(chunk, 250))
+        chunk = max(1, min(self.n_steps, CHUNK_AGENT_STEPS // max(N * self.n_sub, 1)))
+        if noisy:
+            chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 12 * 8)))
+        if stream_to is not None:
+            chunk = max(1, min(chunk, cap * rec_every))  # at most cap records per call
         k = 0
-        written = 0
+        written = 0  # records in REC_* (since the last flush when streaming)
+        flushed = 0  # records already in the stream
+        gp_last = None
         status = ExitStatus.COMPLETED
         reason = ""
         bar = _Progress(self.n_steps, self.progress)
         t_wall = _time.perf_counter()
+
+        def flush() -> None:
+            nonlocal written, flushed, gp_last
+            if written:
+                times = np.arange(flushed, flushed + written) * rec_every * self.dt_ctrl
+                stream.append(times, REC_X[:written], REC_U[:written], REC_GP[:written],
+                              REC_FF[:written] if rec_est else None, REC_Z[:written] if rec_est else None)
+                gp_last = REC_GP[written - 1].copy()
+                flushed += written
+                written = 0
+
         try:
             while k < self.n_steps:
                 m = min(chunk, self.n_steps - k)
@@ -278,9 +345,12 @@ class Simulator:
                     k, m, self.n_sub, self.dt, self.dt_ctrl, X, U, Z, DER, P, indptr_a, indices_a, AD, BD, REF,
                     NOISE, rec_every, 0, REC_X[written:], REC_U[written:], REC_GP[written:],
                     REC_FF[written:] if rec_est else REC_FF, REC_Z[written:] if rec_est else REC_Z, rec_est, tilt_cos, FAIL,
+                    n < K.LANE_QUANTUM,
                 )
                 written += nrec
                 k += done
+                if stream_to is not None:
+                    flush()
                 bar.update(k)
                 if code != K.STATUS_RUNNING:
                     status = ExitStatus.DIVERGED
@@ -291,15 +361,31 @@ class Simulator:
         except KeyboardInterrupt:
             status = ExitStatus.INTERRUPTED
             reason = f"interrupted at t = {k * self.dt_ctrl:.3f} s"
+        except BaseException:
+            if stream_to is not None:
+                stream.abort()
+            raise
         finally:
             bar.close()
+        t_end = k * self.dt_ctrl
+        if stream_to is not None:
+            # the final state sample (its input row is the last applied input)
+            if flushed == 0 or (flushed - 1) * rec_every * self.dt_ctrl != t_end:
+                nan = np.full((1, N, 4, 3), np.nan), np.full((1, N, 3, 5), np.nan)
+                stream.append(np.array([t_end]), X[None], U[None], (gp_last if gp_last is not None else np.full((N, 3), np.nan))[None],
+                              nan[0] if rec_est else None, nan[1] if rec_est else None)
+            wall = _time.perf_counter() - t_wall
+            return stream.finish(status, reason, wall)
         wall = _time.perf_counter() - t_wall
         # final state sample (its input row is the last applied input)
         REC_X[written] = X
         REC_U[written] = U
         REC_GP[written] = REC_GP[written - 1] if written else np.nan
+        if rec_est:
+            REC_FF[written] = np.nan
+            REC_Z[written] = np.nan
         written += 1
-        times = np.concatenate([np.arange(written - 1) * rec_every * self.dt_ctrl, [k * self.dt_ctrl]])
+        times = np.concatenate([np.arange(written - 1) * rec_every * self.dt_ctrl, [t_end]])
         if written >= 2 and times[-1] == times[-2]:
             times = times[:-1]
             written -= 1

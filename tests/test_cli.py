@@ -1,0 +1,218 @@
+"""Command line: run, init, check, analyze, animate, report, presets; outputs and exit codes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flatform import Result, load_scenario
+from flatform.cli import FLAG_FIELDS, main
+from flatform.presets import scenario_presets
+
+ROOT = Path(__file__).resolve().parents[1]
+HEX = ROOT / "scenarios/examples/hexagon-lemniscate.toml"
+
+
+def _err_lines(capsys) -> tuple[str, list[str]]:
+    out, err = capsys.readouterr()
+    return out, [ln for ln in err.splitlines() if not ln.startswith("flatform: warning:")]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cli") / "hex"
+    assert main(["run", str(HEX), "--out", str(out), "--duration", "1.5", "--quiet"]) == 0
+    return out
+
+
+def test_run_writes_data_metrics_figures_and_report(run_dir):
+    names = {p.name for p in run_dir.iterdir()}
+    assert {"run.nc", "metrics.json", "report.html", "report.md", "scenario.toml", "xy_run.png", "formation_error.png", "inputs_run.png"} <= names
+    assert not any(n.startswith(".") for n in names)
+    m = json.loads((run_dir / "metrics.json").read_text())
+    res = Result.load(run_dir / "run.nc")
+    assert m["variants"]["run"]["exit_status"] == res.status == "completed"
+    assert res.time[-1] == pytest.approx(1.5)
+    # metrics.json agrees with the data (independent recomputation of the RMS formation error)
+    e = np.linalg.norm(res.dataset["formation_error"].values[..., :2], axis=-1)
+    assert m["variants"]["run"]["formation_error_rms_m"] == pytest.approx(float(np.sqrt(np.mean(e**2))), rel=1e-12)
+    # the scenario saved with the run loads back to the scenario that ran (the --duration override included)
+    sc = load_scenario(run_dir / "scenario.toml", warn=False)
+    assert sc == res.scenario and sc.sim.duration == 1.5
+
+
+def test_every_flag_maps_to_a_scenario_field(tmp_path, capsys):
+    sc = load_scenario(HEX, warn=False)
+    for flag, field in FLAG_FIELDS.items():
+        section, key = field.split(".")
+        assert key in type(getattr(sc, section)).model_fields, field
+    values = {"duration": "1.0", "seed": "5", "backend": "numpy", "law": "small-angle", "agents": "6"}
+    argv = ["check", str(HEX)] + [a for f, v in values.items() for a in (f"--{f}", v)]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "law small-angle, 1 s" in out
+
+
+def test_run_refuses_to_replace_a_folder_that_is_not_flatform_output(tmp_path, capsys):
+    precious = tmp_path / "mine"
+    precious.mkdir()
+    (precious / "thesis.tex").write_text("do not delete")
+    rc = main(["run", str(HEX), "--out", str(precious), "--duration", "0.1", "--quiet"])
+    _, err = _err_lines(capsys)
+    assert rc == 2 and "is not a flatform output folder" in err[0]
+    assert [p.name for p in precious.iterdir()] == ["thesis.tex"]
+
+
+def test_a_failed_run_never_half_overwrites_the_previous_output(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "o"
+    assert main(["run", str(HEX), "--out", str(out), "--duration", "0.2", "--quiet"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    # invalid input: nothing is touched
+    assert main(["run", str(HEX), "--out", str(out), "--set", "sim.duration=-1"]) == 2
+    # a failure while writing the new outputs: the old folder stays as it was
+    import flatform.report as report
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(report, "write_html_report", boom)
+    rc = main(["run", str(HEX), "--out", str(out), "--duration", "0.4", "--quiet"])
+    _, err = _err_lines(capsys)
+    assert rc == 1 and err[-1].startswith("flatform: internal error: RuntimeError: disk full")
+    after = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert after == before
+    assert not [p for p in tmp_path.iterdir() if p.name != "o"]  # no staging folder left behind
+
+
+def test_diverged_run_keeps_its_data_and_says_so(tmp_path, capsys):
+    out = tmp_path / "div"
+    rc = main(["run", str(HEX), "--out", str(out), "--duration", "2.0", "--quiet",
+               "--set", "sim.tilt_limit_deg=1.0", "--set", "team.initial.position_error=[[1.5, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0]]"])
+    stdout, _ = _err_lines(capsys)
+    assert rc == 0
+    assert "diverged" in stdout and "the data up to that point is in" in stdout
+    res = Result.load(out / "run.nc")
+    assert res.status == "diverged" and "tilt" in res.reason
+    assert 0 < res.time[-1] < 2.0
+    assert np.all(np.isfinite(res.dataset["states"].values))
+    m = json.loads((out / "metrics.json").read_text())["variants"]["run"]
+    assert m["exit_status"] == "diverged" and m["t_end_s"] == pytest.approx(res.time[-1])
+    html = (out / "report.html").read_text()
+    assert "This run diverged" in html and f"{res.time[-1]:.3f} s" in html
+
+
+def test_init_writes_a_loadable_example_and_never_overwrites(tmp_path, capsys):
+    p = tmp_path / "mine.toml"
+    assert main(["init", str(p)]) == 0
+    sc = load_scenario(p)
+    assert sc.name == "my-hexagon" and sc.team.n_agents == 6
+    text = p.read_text()
+    p.write_text(text + "\n# my edit\n")
+    assert main(["init", str(p)]) == 2
+    _, err = _err_lines(capsys)
+    assert "exists; pass --force" in err[0]
+    assert p.read_text().endswith("# my edit\n")
+    assert main(["init", str(p), "--force"]) == 0
+    assert p.read_text() == text
+    assert main(["init", str(tmp_path / "x.txt")]) == 2
+
+
+def test_check_and_presets(capsys):
+    assert main(["presets", "--names"]) == 0
+    names = capsys.readouterr().out.split()
+    assert names == list(scenario_presets())
+    for n in names[:3]:
+        assert main(["check", n]) == 0
+    assert main(["presets"]) == 0
+    out = capsys.readouterr().out
+    assert "scenarios/paper-simulation__with-feedforward.toml" in out
+
+
+def test_analyze_validates_and_exits_2_when_invalid(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[team]\nn_agents = 4\n[graph]\nkind = 'edges'\nedges = [[0, 1], [1, 1]]\n")
+    assert main(["analyze", str(bad)]) == 2
+    _, err = _err_lines(capsys)
+    assert err == ["flatform: error: graph.edges[1]: is a self-loop; the interaction graph must be simple (section 2); remove it (got [1, 1]) [in " + str(bad) + "]"]
+    rc = main(["analyze", str(HEX)])
+    out, err = _err_lines(capsys)
+    assert rc == 0 and out.strip() and not err
+
+
+def test_animate_writes_a_gif_of_the_run(run_dir, tmp_path, capsys):
+    from PIL import Image
+
+    gif = tmp_path / "team.gif"
+    assert main(["animate", str(run_dir), "--out", str(gif), "--max-frames", "6", "--fps", "10"]) == 0
+    with Image.open(gif) as im:
+        assert im.n_frames == 6
+        im.seek(5)
+        frame = np.asarray(im.convert("RGB"))
+    assert frame.std() > 5  # not a blank frame
+    assert main(["animate", str(run_dir), "--out", str(tmp_path / "x.avi")]) == 2
+    assert main(["animate", str(tmp_path / "nothing-here")]) == 2
+    _, err = _err_lines(capsys)
+    assert all(e.startswith("flatform: error: ") for e in err) and len(err) == 2
+
+
+def test_animate_mp4_needs_ffmpeg(run_dir, tmp_path, capsys):
+    from matplotlib import animation
+
+    rc = main(["animate", str(run_dir), "--out", str(tmp_path / "a.mp4"), "--max-frames", "3"])
+    if animation.writers.is_available("ffmpeg"):
+        assert rc == 0 and (tmp_path / "a.mp4").stat().st_size > 0
+    else:
+        _, err = _err_lines(capsys)
+        assert rc == 2 and "MP4 needs ffmpeg" in err[0]
+
+
+def test_report_command_rewrites_the_page(run_dir):
+    page = run_dir / "report.html"
+    page.unlink()
+    assert main(["report", str(run_dir)]) == 0
+    assert page.stat().st_size > 10_000
+
+
+def _child(code: str, tty: bool, timeout: float = 240.0) -> str:
+    """Run ``code`` in a child Python whose stderr is a pseudo-terminal (tty) or a pipe; return stderr."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    if not tty:
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, env=env)
+        return r.stderr
+    import pty
+    import select
+
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL, stderr=slave, env=env)
+    os.close(slave)
+    chunks = []
+    while True:
+        r, _, _ = select.select([master], [], [], timeout)
+        if not r:
+            proc.kill()
+            raise TimeoutError("child did not finish")
+        try:
+            data = os.read(master, 4096)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    proc.wait(timeout=timeout)
+    os.close(master)
+    return b"".join(chunks).decode(errors="replace")
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="needs a pseudo-terminal")
+def test_progress_bar_on_a_terminal_and_quiet_otherwise(tmp_path):
+    code = f"from flatform.cli import main; raise SystemExit(main(['run', {str(HEX)!r}, '--out', {str(tmp_path / 'p')!r}, '--duration', '2.0']))"
+    on_tty = _child(code, tty=True)
+    assert "100.0%" in on_tty and "[####" in on_tty, on_tty[-500:]
+    piped = _child(code, tty=False)
+    assert "%" not in piped and "[#" not in piped, piped[-500:]

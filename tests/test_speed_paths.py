@@ -1,0 +1,213 @@
+"""The speed paths of the compiled engine: vectorized sin/cos, SoA blocks, parallel kernel,
+record decimation, streaming to disk, the memory guard. No timing here (see benchmarks/)."""
+
+from __future__ import annotations
+
+import math
+
+import mpmath
+import numba
+import numpy as np
+import pytest
+
+from flatform import Scenario, simulate, simulate_batch
+from flatform.errors import ParameterError
+from flatform.results import Result
+from flatform.sim import _kernels as K
+from flatform.sim import engine
+from flatform.sim.engine import Simulator
+from flatform.vehicle import QuadrotorParams, quadrotor_dynamics
+
+P = QuadrotorParams.preset("ardrone2")
+
+
+def _team(n: int, graph: dict | None = None, **over) -> Scenario:
+    base = dict(
+        team={"n_agents": n, "vehicle": {"preset": "ardrone2"}, "initial": {"mode": "formation", "position_error_std": 0.05}},
+        graph=graph or {"kind": "ring"},
+        leaders=[0],
+        formation={"shape": "polygon", "scale": 1.5},
+        reference={"kind": "circle", "radius": 2.0, "omega": 0.3},
+        controller={"law": "exact", "gains": {"preset": "bandwidth", "bandwidth": 1.0}},
+        observer={"gains": "bandwidth", "bandwidth": 5.0},
+        feedforward={"mode": "none"},
+        sim={"duration": 1.0, "seed": 3},
+    )
+    return Scenario.model_validate(base).with_overrides(over)
+
+
+# ---- sin/cos ---------------------------------------------------------------------------
+def _ulps(got: np.ndarray, want: np.ndarray) -> np.ndarray:
+    return np.abs(got - want) / np.spacing(np.abs(want))
+
+
+def test_sincos_is_within_one_ulp_of_mpmath():
+    rng = np.random.default_rng(0)
+    x = np.concatenate([
+        rng.uniform(-4, 4, 3000),
+        rng.uniform(-1e5, 1e5, 2000),
+        np.arange(-3000, 3000, 7) * (math.pi / 2),  # near the reduction's cancellation points
+        [0.0, -0.0, 1e-300, -1e-12, math.pi / 4, 3 * math.pi / 4],
+    ])
+    s = np.empty_like(x)
+    c = np.empty_like(x)
+    K.sincos_py(x, s, c)
+    mpmath.mp.prec = 140
+    ws = np.array([float(mpmath.sin(mpmath.mpf(float(v)))) for v in x])
+    wc = np.array([float(mpmath.cos(mpmath.mpf(float(v)))) for v in x])
+    ok = ws != 0
+    assert np.max(_ulps(s[ok], ws[ok])) <= 1.0
+    assert np.max(_ulps(c, wc)) <= 1.0
+    assert np.all(s[x == 0] == 0) and np.all(c[x == 0] == 1)  # (the sign of sin(-0) is not kept)
+
+
+def test_sincos_falls_back_to_libm_beyond_its_range():
+    x = np.array([K.SINCOS_FAST_MAX * 1.5, -3e7, 1e300, np.inf, np.nan])
+    s = np.empty_like(x)
+    c = np.empty_like(x)
+    K.sincos_py(x, s, c)
+    with np.errstate(invalid="ignore"):
+        assert np.array_equal(s, np.sin(x), equal_nan=True)
+        assert np.array_equal(c, np.cos(x), equal_nan=True)
+
+
+# ---- physics blocks --------------------------------------------------------------------
+def _block(states: np.ndarray, u: np.ndarray) -> np.ndarray:
+    B = np.zeros(K.NROW * K.W)
+    for l, x in enumerate(states):
+        B[(K.R_X + np.arange(12)) * K.W + l] = x
+        B[(K.R_U + np.arange(4)) * K.W + l] = u
+        B[(K.R_PAR + np.arange(5)) * K.W + l] = [P.mass, *P.inertia, P.gravity]
+    return B
+
+
+def test_a_lane_does_not_depend_on_the_other_lanes():
+    """Bit for bit, whatever the neighbours in the block (also a huge yaw: scalar fallback)."""
+    rng = np.random.default_rng(1)
+    x0 = rng.normal(size=12) * 0.3
+    u = np.array([4.3, 1e-3, -2e-3, 5e-4])
+    others = rng.normal(size=(7, 12)) * 0.3
+    others[3, 8] = 3 * K.SINCOS_FAST_MAX  # forces the slow path for the whole block
+    results = []
+    for rest, nl in ((others, 8), (np.zeros((7, 12)), 8), (np.zeros((3, 12)), 4)):
+        B = _block(np.vstack([x0, rest]), u)
+        K._rk4_block(B, 1e-3, 20, nl)
+        results.append(B[(K.R_X + np.arange(12)) * K.W])
+    assert np.array_equal(results[0], results[1]) and np.array_equal(results[1], results[2])
+
+
+def test_large_yaw_rhs_and_rk4_match_numpy():
+    x = np.zeros(12)
+    x[6:9] = [0.1, -0.2, 2.5 * K.SINCOS_FAST_MAX]
+    x[9:12] = [0.3, -0.1, 0.2]
+    u = np.array([4.3, 1e-3, -2e-3, 5e-4])
+    a = K.rhs_py(x, u, P.mass, *P.inertia, P.gravity)
+    assert np.allclose(a, quadrotor_dynamics(0.0, x, u, P), rtol=1e-12, atol=1e-12)
+
+
+def test_latency_path_integrator_matches_numpy():
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=12) * 0.3
+    u = np.array([4.3, 1e-3, -2e-3, 5e-4])
+    xs = K.rk4_hold_scalar_py(x, u, P.mass, *P.inertia, P.gravity, 1e-3, 20)
+    xb = K.rk4_hold_py(x, u, P.mass, *P.inertia, P.gravity, 1e-3, 20)
+    xn = x.copy()
+    for _ in range(20):
+        k1 = quadrotor_dynamics(0, xn, u, P)
+        k2 = quadrotor_dynamics(0, xn + 5e-4 * k1, u, P)
+        k3 = quadrotor_dynamics(0, xn + 5e-4 * k2, u, P)
+        k4 = quadrotor_dynamics(0, xn + 1e-3 * k3, u, P)
+        xn = xn + 1e-3 / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    assert np.allclose(xs, xn, rtol=1e-12, atol=1e-12)
+    assert np.allclose(xb, xs, rtol=1e-12, atol=1e-12)  # the two paths differ by ulps only
+
+
+# ---- engine ----------------------------------------------------------------------------
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_small_teams_take_the_latency_path_and_match_numpy(n):
+    graph = {"kind": "line"} if n > 1 else {"kind": "edges", "edges": []}
+    sc = _team(n, graph=graph, **{"feedforward.mode": "observer", "formation.shape": "line"})
+    a = simulate(sc, backend="numba", warn=False)
+    b = simulate(sc, backend="numpy", warn=False)
+    assert a.status == b.status == "completed"
+    for var in ("states", "inputs", "guidance", "feedforward"):
+        assert np.nanmax(np.abs(a.dataset[var].values - b.dataset[var].values)) < 1e-9, var
+
+
+def test_batch_of_single_agent_runs_equals_single_runs():
+    scs = [_team(1, graph={"kind": "edges", "edges": []}, **{"formation.shape": "line", "sim.seed": s, "sensors.position_noise_std": 0.01}) for s in range(5)]
+    batch = simulate_batch(scs)
+    for k, sc in enumerate(scs):
+        assert np.array_equal(batch.dataset["states"].values[k], simulate(sc, warn=False).dataset["states"].values)
+
+
+def test_several_blocks_with_a_padded_tail_match_numpy():
+    sc = _team(11, **{"feedforward.mode": "observer", "sensors.position_noise_std": 0.005})
+    a = simulate(sc, backend="numba", warn=False)
+    b = simulate(sc, backend="numpy", warn=False)
+    assert a.status == b.status == "completed"
+    for var in ("states", "inputs", "guidance", "feedforward"):
+        assert np.nanmax(np.abs(a.dataset[var].values - b.dataset[var].values)) < 1e-9, var
+
+
+def test_parallel_kernel_really_runs_in_parallel_and_equals_serial():
+    sc = _team(19, **{"sim.parallel": "on"})
+    a = simulate(sc, warn=False)
+    assert numba.threading_layer() in ("omp", "tbb", "workqueue")  # raises if never launched
+    b = simulate(sc.with_overrides({"sim.parallel": "off"}), warn=False)
+    assert np.array_equal(a.dataset["states"].values, b.dataset["states"].values)
+    assert np.array_equal(a.dataset["inputs"].values, b.dataset["inputs"].values)
+
+
+def test_batch_of_odd_sized_teams_equals_single_runs():
+    scs = [_team(5, **{"sim.seed": s, "sensors.position_noise_std": 0.01}) for s in (1, 2, 3)]
+    batch = simulate_batch(scs)
+    for k, sc in enumerate(scs):
+        assert np.array_equal(batch.dataset["states"].values[k], simulate(sc, warn=False).dataset["states"].values)
+
+
+def test_decimated_records_are_samples_of_the_full_record():
+    full = simulate(_team(6), warn=False).dataset
+    dec = simulate(_team(6, **{"sim.record_every": 4, "sim.record_estimates": False}), warn=False).dataset
+    assert "estimate" not in dec and "feedforward" not in dec
+    idx = np.searchsorted(full["time"].values, dec["time"].values)
+    assert np.allclose(full["time"].values[idx], dec["time"].values, rtol=0, atol=1e-12)
+    assert np.array_equal(full["states"].values[idx], dec["states"].values)
+    assert np.array_equal(full["inputs"].values[idx], dec["inputs"].values)
+
+
+@pytest.mark.parametrize("n_runs", [1, 2])
+def test_streaming_to_disk_gives_the_in_memory_result(tmp_path, monkeypatch, n_runs):
+    scs = [_team(5, **{"sim.record_every": 3, "sim.seed": s, "sensors.position_noise_std": 0.01}) for s in range(n_runs)]
+    mem = Simulator(scs[0] if n_runs == 1 else scs).run().dataset
+    monkeypatch.setattr(engine, "STREAM_CHUNK_BYTES", 4 * 5 * n_runs * 8 * 46)  # 4 records per write
+    sim = Simulator(scs[0] if n_runs == 1 else scs)
+    sim.stream_to = tmp_path / "sub" / "run.nc"
+    res = sim.run()
+    ds = res.dataset
+    assert (tmp_path / "sub" / "run.nc").exists() and not list((tmp_path / "sub").glob("*.tmp"))
+    assert set(ds.data_vars) == set(mem.data_vars)
+    assert np.array_equal(ds["time"].values, mem["time"].values)
+    for var in mem.data_vars:
+        assert np.array_equal(ds[var].values, mem[var].values, equal_nan=True), var
+    assert ds.attrs["exit_status"] == "completed"
+    back = Result.load(tmp_path / "sub" / "run.nc")
+    assert np.array_equal(back.dataset["states"].values, mem["states"].values)
+
+
+def test_streaming_keeps_the_data_up_to_a_divergence(tmp_path, monkeypatch):
+    sc = _team(4, **{"controller.gains.preset": "explicit", "controller.gains.kx": [50.0, 1.0, 1.0, 0.1], "sim.duration": 20.0})
+    mem = Simulator(sc).run()
+    assert mem.status == "diverged"
+    monkeypatch.setattr(engine, "STREAM_CHUNK_BYTES", 7 * 4 * 8 * 46)
+    sim = Simulator(sc)
+    sim.stream_to = tmp_path / "div.nc"
+    res = sim.run()
+    assert res.status == "diverged" and res.reason == mem.reason
+    assert np.array_equal(res.dataset["states"].values, mem.dataset["states"].values, equal_nan=True)
+
+
+def test_memory_guard_names_the_fixes(monkeypatch):
+    monkeypatch.setattr(engine, "RECORD_MEMORY_FRACTION", 1e-12)
+    with pytest.raises(ParameterError, match="record_every.*stream_to"):
+        Simulator(_team(4)).run()
