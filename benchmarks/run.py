@@ -251,11 +251,20 @@ def _scaling_child(spec: dict) -> dict:
             sim.stream_to = Path(tempfile.mkdtemp(prefix="flatform-stream-")) / "run.nc"
         return sim.run()
 
+    # The first full-size run of a fresh process pays this VM's first touch of new memory
+    # (about 10 us per 4 KiB page here, measured; ~0.25 us on bare metal) for the record
+    # arrays; the runs after it reuse pages. Both are reported; the table shows the best.
+    t0 = time.perf_counter()
+    r = once()
+    first_e2e, first_kern = time.perf_counter() - t0, float(r.dataset.attrs["wall_time_s"])
+    del r
     e2e, r = _best(once, spec.get("repeats", 1))
     steps = sc.team.n_agents * round(float(r.time[-1]) / sc.sim.dt_physics)
-    kern = float(r.dataset.attrs["wall_time_s"])
+    kern = min(float(r.dataset.attrs["wall_time_s"]), first_kern)
+    e2e = min(e2e, first_e2e)
     return {**spec, "status": r.status, "t_end_s": float(r.time[-1]), "kernel_ns_per_agent_step": kern * 1e9 / steps,
             "e2e_ns_per_agent_step": e2e * 1e9 / steps, "real_time_factor_kernel": float(r.time[-1]) / kern,
+            "first_run_kernel_ns_per_agent_step": first_kern * 1e9 / steps, "first_run_e2e_ns_per_agent_step": first_e2e * 1e9 / steps,
             "peak_rss_mib": _peak_rss_mib(), "rss_before_run_mib": base_rss, "n_records": int(r.dataset.sizes["time"])}
 
 
@@ -272,7 +281,7 @@ def case_scaling(quick: bool) -> dict:
             dur = min(100.0 if n <= 4 else 40.0, max(0.2, round(agent_steps / (n * 1000) / 0.02) * 0.02))
             modes = ["off"] + (["on"] if n >= 100 else [])
             for par in modes:
-                rows.append(_child("scaling-child", quick, spec={"n": n, "graph": graph, "duration": dur, "parallel": par, "repeats": 1 if n >= 1000 else 3}))
+                rows.append(_child("scaling-child", quick, spec={"n": n, "graph": graph, "duration": dur, "parallel": par, "repeats": 1 if n >= 1000 else 2}))
     # memory vs recording at N = 10,000
     n, dur = (10000, 1.0) if quick else (10000, 4.0)
     mem = []
@@ -350,13 +359,17 @@ def case_batch(quick: bool) -> dict:
 
 # ----------------------------------------------------------------------------- floor
 def _floor_child(quick: bool) -> dict:
-    import floor
-
     from flatform.sim.engine import Simulator
 
     n = 1024
     steps = 100 if quick else 250
-    minimal = floor.measure(n, steps, 3)
+    try:
+        import floor
+
+        minimal = floor.measure(n, steps, 3)
+        hc = floor.HAND_COUNT
+    except (ImportError, AttributeError) as exc:  # an engine without the block kernels
+        minimal, hc = {"ns_per_agent_step": math.nan, "error": repr(exc)}, {"agent_step_flop": 1071, "physics_flop_per_agent_step": 1044}
     # the same arithmetic as the minimal kernel: exact law with the observer feedforward (at
     # the hover equilibrium, so that it does not diverge), records once at the start and end
     sc = scaling_scenario(n, "ring", steps * 0.02, "off", record_every=10 ** 6, record_estimates=False, feedforward="observer", error_std=0.0)
@@ -368,7 +381,6 @@ def _floor_child(quick: bool) -> dict:
             raise RuntimeError(f"floor: the engine run did not complete: {r.reason}")
         best = min(best, float(r.dataset.attrs["wall_time_s"]))
     engine_ns = best * 1e9 / (n * steps * 20)
-    hc = floor.HAND_COUNT
     ghz = _cpu_ghz()
     return {"hand_count": hc, "minimal_ns_per_agent_step": minimal["ns_per_agent_step"], "engine_ns_per_agent_step": engine_ns,
             "engine_over_minimal": engine_ns / minimal["ns_per_agent_step"], "n": n, "cpu_ghz": ghz,
@@ -497,7 +509,7 @@ def report(res: dict) -> list[str]:
                 L.append(f"scaling           N={r.get('n')} {r.get('graph')} parallel={r.get('parallel')}: ERROR {r['error']}")
                 continue
             L.append(f"scaling           N={r['n']:>6} {r['graph']:4s} parallel={r['parallel']:3s} kernel {r['kernel_ns_per_agent_step']:7.1f} ns/agent-step, "
-                     f"end to end {r['e2e_ns_per_agent_step']:7.1f}, {r['real_time_factor_kernel']:8.2f}x real time, peak {r['peak_rss_mib']:7.0f} MiB, "
+                     f"end to end {r['e2e_ns_per_agent_step']:7.1f} (first run {r.get('first_run_kernel_ns_per_agent_step', float('nan')):6.1f}), {r['real_time_factor_kernel']:8.2f}x real time, peak {r['peak_rss_mib']:6.0f} MiB, "
                      f"{r['t_end_s']:.2f} s simulated, {r['status']}, others {r.get('others_cpu_cores', float('nan')):.2f} cores")
         for r in v.get("memory", []):
             if "error" in r:

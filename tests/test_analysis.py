@@ -363,12 +363,15 @@ def test_ideal_feedforward_one_step_delay_instability():
 
 
 def test_altitude_loop_is_part_of_the_network():
-    """Z^d also comes from the guidance (30): with a fast Euler observer the altitude network is
+    """With formation.altitude_guidance = 'neighbors', Z^d also comes from the guidance (30): with a fast Euler observer the altitude network is
     violently unstable while X is stable; the simulator's altitude error grows at that rate."""
     sc = _hover(**BW, **{"controller.gains.bandwidth": 0.3, "feedforward.mode": "observer", "observer.gains": "bandwidth",
-                         "observer.bandwidth": 40.0, "sim.duration": 1.3})
+                         "observer.bandwidth": 40.0, "sim.duration": 1.3, "formation.altitude_guidance": "neighbors"})
     r = analyze(sc, bounds=False)
     pa = r["network"]["per_axis"]
+    # with the paper's constant Z^d (sec. 4) the same configuration is stable
+    rc = analyze(sc.with_overrides({"formation.altitude_guidance": "constant"}), bounds=False)
+    assert rc["network"]["stable"] and rc["network"]["per_axis"]["z"]["stable"]
     assert pa["x"]["stable"] and not pa["z"]["stable"] and r["network"]["worst_axis"] == "z"
     assert any("UNSTABLE on Z" in w for w in r["warnings"])
     res = flatform.simulate(sc, warn=False)
@@ -444,8 +447,13 @@ def test_bounds_none_for_paper_gains():
     b = r["bounds"]
     assert b["T_converge_s"] is None and "gamma" in b["T_converge_reason"]
     assert b["invariant_radius"] is None and "not Hurwitz" in b["invariant_radius_reason"]
-    r2 = analyze(get_scenario("paper-simulation-stable/with-feedforward"))  # A_c Hurwitz, gamma < 1
+    # with k1 and k4 swapped A_c is Hurwitz but the paper's observer still has gamma < 1
+    r2 = analyze(get_scenario("paper-simulation/with-feedforward").with_overrides({"controller.gains.preset": "paper-swapped"}))
     assert r2["bounds"]["invariant_radius"] is None and "gamma" in r2["bounds"]["invariant_radius_reason"]
+    # our design (observer poles at -50 rad/s): both bounds exist and are finite
+    r3 = analyze(get_scenario("paper-simulation-stable/with-feedforward"))
+    assert r3["bounds"]["T_converge_s"] > 0 and math.isfinite(r3["bounds"]["T_converge_s"])
+    assert r3["bounds"]["invariant_radius"] > 0 and math.isfinite(r3["bounds"]["invariant_radius"])
 
 
 # --------------------------------------------------------------------------------------
@@ -476,20 +484,25 @@ def test_design_search_returns_only_stable_sorted():
 
 
 def test_design_search_horizontal_only_and_rank_by():
-    """On the paper ring the altitude loop (Z^d from the guidance) is what rules observer
-    feedforward out; judged on X/Y alone, slow controllers with a fast observer are stable
-    and beat no feedforward on the sec. 5.1 circle."""
+    """With Z^d from the guidance (altitude_guidance = 'neighbors') the altitude loop rules
+    observer feedforward out on the paper ring; with the paper's constant Z^d (sec. 4),
+    slow controllers with a fast observer are stable and beat no feedforward on the
+    sec. 5.1 circle by more than 20x."""
     sc = get_scenario("paper-simulation")
-    full = design_search(sc, [0.2, 0.3], [30.0, 40.0], top=20)
+    coupled = sc.with_overrides({"formation.altitude_guidance": "neighbors"})
+    full = design_search(coupled, [0.2, 0.3], [30.0, 40.0], top=20)
     assert {d["ff_mode"] for d in full} == {"none"}
-    hor = design_search(sc, [0.2, 0.3], [30.0, 40.0], top=20, horizontal_only=True)
+    hor = design_search(coupled, [0.2, 0.3], [30.0, 40.0], top=20, horizontal_only=True)
     obs_rows = [d for d in hor if d["ff_mode"] == "observer"]
-    none_rows = {d["controller_bandwidth"]: d for d in hor if d["ff_mode"] == "none"}
     assert len(obs_rows) == 4 and all(d["altitude_stable"] is False for d in obs_rows)
+    dec = design_search(sc, [0.2, 0.3], [30.0, 40.0], top=20)
+    obs_rows = [d for d in dec if d["ff_mode"] == "observer"]
+    none_rows = {d["controller_bandwidth"]: d for d in dec if d["ff_mode"] == "none"}
+    assert len(obs_rows) == 4
     for d in obs_rows:
         assert d["predicted_formation_error"] < 0.05 * none_rows[d["controller_bandwidth"]]["predicted_formation_error"]
-    assert hor[0]["ff_mode"] == "observer"
-    by_s = design_search(sc, [0.2, 0.3], [30.0, 40.0], top=20, horizontal_only=True, rank_by="sampled")
+    assert dec[0]["ff_mode"] == "observer"
+    by_s = design_search(sc, [0.2, 0.3], [30.0, 40.0], top=20, rank_by="sampled")
     ks = [d["predicted_formation_error_sampled"] for d in by_s]
     assert ks == sorted(ks)
 

@@ -35,6 +35,8 @@ CASES = [
     {"controller.law": "exact", "observer.measured": "position", "observer.discretization": "zoh", "sensors.neighbor_velocity": False},
     {"controller.law": "exact", "sensors.position_noise_std": 0.01, "sensors.angle_noise_std": 0.002},
     {"controller.law": "small-angle", "observer.init": "zero", "team.vehicle.preset": "crazyflie"},
+    {"controller.law": "exact", "formation.altitude_guidance": "neighbors", "feedforward.mode": "observer"},
+    {"controller.law": "small-angle", "formation.altitude_guidance": "neighbors", "feedforward.mode": "ideal"},
 ]
 
 
@@ -113,7 +115,7 @@ def test_record_decimation_and_result_roundtrip(tmp_path):
 
 
 def test_formation_error_is_eq28():
-    r = simulate(_sc(**{"sim.duration": 0.5}), warn=False)
+    r = simulate(_sc(**{"sim.duration": 0.5, "formation.altitude_guidance": "neighbors"}), warn=False)
     ds = r.dataset
     X = ds["states"].values[..., :3]
     ref = ds["reference"].values[:, 0, :3]
@@ -125,6 +127,9 @@ def test_formation_error_is_eq28():
 
     g = guidance(X[3], Topology.preset("paper-ring"), off, ref[3])
     assert np.allclose(ds["guidance"].values[3], g, atol=1e-12)
+    # the paper's sec. 4 (default): Z^d = r_Z + d_i0^Z, constant, whatever the neighbours do
+    c = simulate(_sc(**{"sim.duration": 0.5}), warn=False).dataset
+    assert np.all(c["guidance"].values[:-1, :, 2] == 1.0)
 
 
 def test_kernel_layout_constants_are_consistent():

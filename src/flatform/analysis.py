@@ -423,8 +423,13 @@ def linear_network(scenario: Scenario, discrete: bool = False, axis: str = "x") 
     if axis not in ("x", "y", "z"):
         raise ParameterError(f"axis = {axis!r} must be 'x', 'y' or 'z'")
     built = sc.build()
+    topo = built.topology
+    if axis == "z" and sc.formation.altitude_guidance == "constant":
+        # sec. 4: constant Z^d, every altitude loop on its own, no feedforward
+        sc = sc.with_overrides({"feedforward.mode": "none"})
+        topo = Topology(topo.n_agents, [], list(range(topo.n_agents)))
     loop = _loop(sc, axis)
-    W, b = _coupling(built.topology)
+    W, b = _coupling(topo)
     loc = _local(loop, discrete)
     out: dict[str, Any] = dict(_assemble(loc, W, b))
     out.update(states_per_agent=int(loc["nx"]), state_names=_state_names(loop, discrete, axis),
@@ -555,7 +560,16 @@ def _network(sc: Scenario, built: BuiltScenario, L: np.ndarray, detail: bool) ->
     topo = built.topology
     axes = (["x"] if _same_axes(sc) else ["x", "y"]) + ["z"]
     loops = {a: _loop(sc, a, L) for a in axes}
-    per = {a: _axis_network(loops[a], topo) for a in axes}
+    per = {a: _axis_network(loops[a], topo) for a in axes if a != "z"}
+    z_const = sc.formation.altitude_guidance == "constant"
+    if z_const:
+        # sec. 4: Z^d constant and known to every agent: each altitude loop (10) is on its own
+        # (the mu = 1 mode of isolated agents, no feedforward)
+        sc_z = sc.with_overrides({"feedforward.mode": "none"})
+        iso = Topology(topo.n_agents, [], list(range(topo.n_agents)))
+        per["z"] = _axis_network(_loop(sc_z, "z", L), iso)
+    else:
+        per["z"] = _axis_network(loops["z"], topo)
     T = float(sc.sim.control_period)
     eff = _effective_ff(sc)
     worst = max(axes, key=lambda a: (per[a]["spectral_radius"], per[a]["max_real_part"]))
@@ -564,7 +578,9 @@ def _network(sc: Scenario, built: BuiltScenario, L: np.ndarray, detail: bool) ->
     ec_all = _sort_slowest(np.concatenate([per[a]["_ec"] for a in axes]))
     notes = [
         "linearization about hover; X and Y are identical and decoupled under (16)-(18) with psi = 0 ('x' stands for both "
-        "unless their gains differ); 'z' is the altitude loop (10), coupled through the same guidance vector (30)",
+        "unless their gains differ); 'z' is the altitude loop (10), "
+        + ("decoupled: formation.altitude_guidance = 'constant' gives every agent Z^d = r_Z + d_i0^Z (sec. 4)" if z_const
+           else "coupled through the same guidance vector (30) (formation.altitude_guidance = 'neighbors')"),
     ]
     if sc.controller.law == "exact":
         notes.append("law 'exact': its linearization about hover is the small-angle law (16)-(18), so the same model is used")

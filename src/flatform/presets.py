@@ -13,7 +13,9 @@ Choices the paper leaves open (NOTES item 18), used by every paper preset:
 - T_convergence of (34): 10 s; observer initial estimate: zero (the "great initial
   deviation" the paper's saturation is meant for);
 - sec. 5.3's "radius 2 m, max speed 1.3 m/s, acceleration 0.1 m/s^2" is read as a circle
-  whose speed ramps smoothly (C^5) at 0.1 m/s^2 on average up to 1.3 m/s (NOTES item 16).
+  whose speed ramps smoothly (C^5) at 0.1 m/s^2 on average up to 1.3 m/s (NOTES item 16);
+- altitude and yaw are "controlled in constant" (sec. 4): every agent's Z^d is r_Z + d_i0^Z
+  (``formation.altitude_guidance = "constant"``), followers hold yaw 0.
 """
 
 from __future__ import annotations
@@ -76,12 +78,24 @@ def _paper_simulation() -> ReproductionPreset:
     return ReproductionPreset("paper-simulation", base.description, True, base, dict(_FF_VARIANTS), "Figures 2 and 3")
 
 
+_OURS_DESIGN = {
+    # found with `flatform design` (analysis.design_search) on the paper ring; see README
+    "controller.law": "small-angle",
+    "controller.gains.preset": "bandwidth",
+    "controller.gains.bandwidth": 0.45,
+    "observer.gains": "bandwidth",
+    "observer.bandwidth": 50.0,
+}
+
+
 def _paper_simulation_stable() -> ReproductionPreset:
     base = Scenario.model_validate(
         dict(_PAPER_SIM, name="paper-simulation-stable", faithful=False,
-             description="Ours: sec. 5.1 with Table 2's k1 and k4 swapped (Hurwitz, NOTES 15), everything else as printed.",
-             controller={"law": "small-angle", "gains": {"preset": "paper-swapped"}})
-    )
+             description=("Ours: sec. 5.1 with gains designed for the whole team: every X/Y chain at -0.45 rad/s "
+                          "(Table 2 is not Hurwitz; with k1 and k4 swapped the agent is, but the team is not: its "
+                          "mu = 1.91 mode grows at +0.090 1/s), the observer's five poles at -50 rad/s (Euler, 50 Hz). "
+                          "Everything else as printed (ring, leader, r(t), offsets, bounds, 50 Hz)."))
+    ).with_overrides(_OURS_DESIGN)
     return ReproductionPreset("paper-simulation-stable", base.description, False, base, dict(_FF_VARIANTS), "Figures 2 and 3")
 
 
@@ -102,15 +116,16 @@ def _paper_experiment() -> ReproductionPreset:
 def _paper_experiment_stable() -> ReproductionPreset:
     base = Scenario.model_validate(
         dict(_PAPER_SIM, name="paper-experiment-stable", faithful=False,
-             description="Ours: sec. 5.3 with Table 2's k1 and k4 swapped (Hurwitz); the PD baseline as printed.",
+             description=("Ours: sec. 5.3 with the team-stable design of paper-simulation-stable (X/Y chains at "
+                          "-0.45 rad/s, observer at -50 rad/s); 'without-feedforward' is the same law without "
+                          "feedforward, 'pd-baseline' the printed PD (kp = 1.5, kd = 0.1)."),
              reference={"kind": "ramped_circle", "radius": 2.0, "v_max": 1.3, "accel": 0.1},
-             controller={"law": "small-angle", "gains": {"preset": "paper-swapped"}},
              sim={"duration": 60.0, "dt_physics": 0.001, "control_period": 0.02, "settle_time": 20.0})
-    )
+    ).with_overrides(_OURS_DESIGN)
     variants = {
         "with-feedforward": {"feedforward.mode": "observer-saturated"},
-        "without-feedforward": {"controller.law": "cascaded", "feedforward.mode": "none"},
-        "small-angle-no-ff": {"feedforward.mode": "none"},
+        "without-feedforward": {"feedforward.mode": "none"},
+        "pd-baseline": {"controller.law": "cascaded", "feedforward.mode": "none", "controller.cascaded.kp": 1.5, "controller.cascaded.kd": 0.1},
     }
     return ReproductionPreset("paper-experiment-stable", base.description, False, base, variants, "Figures 5, 6 and 7")
 

@@ -345,6 +345,10 @@ class FormationModel(_Model):
     angle_deg: Annotated[StrictFloat, Field(gt=0, lt=360)] = 30.0  # full opening angle of the V
     rows: PosInt | None = None
     altitude: list[Float] | None = None  # m
+    #: ``constant`` (the paper, sec. 4: Z^d_i = r_Z + d_i0^Z, constant and known to every
+    #: agent, so the altitude loop (10) is decoupled); ``neighbors``: eq. (30) applied to Z
+    #: too, with the observer on Z^d as on X^d and Y^d.
+    altitude_guidance: Literal["constant", "neighbors"] = "constant"
 
     @model_validator(mode="before")
     @classmethod

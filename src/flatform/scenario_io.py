@@ -403,6 +403,7 @@ angle_deg = 30.0          # v: full opening angle of the V
 # rows = 3                           # grid: rows (n_agents divisible by it)
 # offsets = [[1.0, 0.0], [0.5, 0.87], ...]  # explicit: one [dx, dy] or [dx, dy, dz] (m) per agent
 # altitude = [0.0, 0.2, 0.0, 0.2, 0.0, 0.2] # per-agent Z offsets (m)
+altitude_guidance = "constant"  # constant: Z^d = r_Z + d_i0^Z (the paper, sec. 4) | neighbors: eq. (30) on Z too
 
 [reference]
 kind = "lemniscate"       # hover | circle | ramped_circle | lemniscate (figure-eight) | helix | minimum_snap | csv

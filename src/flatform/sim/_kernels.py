@@ -68,7 +68,9 @@ P_YAWSP = 43  # desired yaw of a follower
 P_MEASVEL = 44  # neighbours' velocities are measured (1) or not (0)
 P_REF = 45  # index of the reference this agent's run uses
 P_OBSINIT = 46  # 1: observer starts from the first measurement, 0: from zero
-NP = 47
+P_ZCONST = 47  # 1: altitude guidance is the constant P_ZD (the paper, sec. 4), 0: eq. (30) on Z
+P_ZD = 48  # constant desired altitude r_Z + d_i0^Z, m
+NP = 49
 
 LAW_EXACT, LAW_SMALL, LAW_CASCADED = 0, 1, 2
 FF_NONE, FF_OBSERVER, FF_SATURATED, FF_IDEAL = 0, 1, 2, 3
@@ -476,6 +478,10 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
             acc_v += REF[ridx, k, 1, a]
         GP[i, a] = acc_p / denom
         GV[i, a] = acc_v / denom if measvel else 0.0
+    zconst = P[i, P_ZCONST] > 0.5
+    if zconst:  # sec. 4: Z^d constant and known, altitude decoupled
+        GP[i, 2] = P[i, P_ZD]
+        GV[i, 2] = 0.0
     if lead > 0.5:
         yd0 = REF[ridx, k, 0, 3]
         yd1 = REF[ridx, k, 1, 3]
@@ -522,6 +528,9 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
                 if lead > 0.5:
                     acc += REF[ridx, k, o + 1, a]
                 ff[o, a] = acc / denom
+    if zconst:
+        for o in range(4):
+            ff[o, 2] = 0.0
     # ---- control law ----
     m = P[i, P_M]
     g = P[i, P_G]

@@ -90,7 +90,7 @@ def _check_consistency(sc: Scenario) -> None:
             )
 
 
-def _param_row(sc: Scenario, v: QuadrotorParams, is_leader: bool, offset: np.ndarray, ref_index: int) -> np.ndarray:
+def _param_row(sc: Scenario, v: QuadrotorParams, is_leader: bool, offset: np.ndarray, ref_index: int, z_const: float = 0.0) -> np.ndarray:
     P = np.zeros(K.NP)
     P[K.P_M], P[K.P_G] = v.mass, v.gravity
     P[K.P_IXX:K.P_IZZ + 1] = v.inertia
@@ -122,7 +122,14 @@ def _param_row(sc: Scenario, v: QuadrotorParams, is_leader: bool, offset: np.nda
     P[K.P_MEASVEL] = 1.0 if sc.sensors.neighbor_velocity else 0.0
     P[K.P_REF] = ref_index
     P[K.P_OBSINIT] = 1.0 if sc.observer.init == "measurement" else 0.0
+    P[K.P_ZCONST] = 1.0 if sc.formation.altitude_guidance == "constant" else 0.0
+    P[K.P_ZD] = z_const
     return P
+
+
+def _constant_altitude(b: BuiltScenario) -> np.ndarray:
+    """Z^d_i = r_Z(0) + d_i0^Z of each agent: the constant altitude guidance of sec. 4."""
+    return b.reference.evaluate(np.array(0.0), order=0)[0, 2] + b.offsets[:, 2]
 
 
 def _noise_std(sc: Scenario) -> np.ndarray:
@@ -259,6 +266,7 @@ class Simulator:
                     row = rows[(id(v), lead)] = _param_row(sc, v, lead, np.zeros(3), r)
                 P[base + i] = row
             P[base:base + n, K.P_OFF:K.P_OFF + 3] = b.offsets
+            P[base:base + n, K.P_ZD] = _constant_altitude(b)
             AD[base:base + n] = Ad
             BD[base:base + n, :, : Bd.shape[1]] = Bd
             X[base:base + n] = b.x0
@@ -422,6 +430,8 @@ class Simulator:
         est = obs.ExtendedObserver(L, measured, self.dt_ctrl, sc.observer.discretization, batch_shape=(n, 3))
         est.reset()
         meas_vel = sc.sensors.neighbor_velocity
+        zconst = sc.formation.altitude_guidance == "constant"
+        zd = _constant_altitude(b)
         REF = self._reference_samples()[0]  # (k, 6, 4)
         leader = b.topology.is_leader.astype(float)
         nnb = np.array([len(b.topology.neighbors(i)) for i in range(n)], dtype=float)
@@ -451,6 +461,9 @@ class Simulator:
                 else:
                     gp = guidance_fn(meas[:, 0:3], b.topology, b.offsets, rk[0, :3])
                     gv = np.zeros_like(gp)
+                if zconst:  # sec. 4: Z^d constant and known, altitude decoupled
+                    gp[:, 2] = zd
+                    gv[:, 2] = 0.0
                 yaw = np.where(leader[:, None] > 0, rk[None, 0:3, 3], np.array([[sc.team.initial.yaw, 0.0, 0.0]]))
                 ff = np.zeros((n, 4, 3))
                 zrec = np.full((n, 3, 5), np.nan)
@@ -471,6 +484,8 @@ class Simulator:
                 elif mode == "ideal":
                     der = true_position_derivatives(x, u, params)  # oracle
                     ff = ((A @ der.reshape(n, -1)).reshape(n, 5, 3)[:, 1:] + leader[:, None, None] * rk[None, 1:5, :3]) / denom[:, None, None]
+                if zconst:
+                    ff[:, :, 2] = 0.0
                 u = np.asarray(ctrl.update(t, meas, Guidance(gp, ff, yaw)), dtype=float).copy()
                 u[:, 0] = np.clip(u[:, 0], fmin, fmax)
                 u[:, 1:] = np.clip(u[:, 1:], -tqmax, tqmax)
