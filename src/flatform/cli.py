@@ -216,6 +216,51 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def _floats(text: str, flag: str) -> list[float]:
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",") if v]
+    except ValueError:
+        raise FlatformError(f"--{flag} {text!r}: expected comma-separated numbers, e.g. --{flag} 0.3,0.45,1.0") from None
+    if not vals:
+        raise FlatformError(f"--{flag} is empty; give comma-separated numbers")
+    return vals
+
+
+def cmd_design(args: argparse.Namespace) -> int:
+    """Search (controller bandwidth, observer bandwidth, feedforward mode) for whole-team stability."""
+    from .analysis import design_search
+    from .reproduce import _dumps
+    from .results import atomic_write_text
+    from .scenario_io import scenario_to_toml
+
+    sc = _load(args.scenario, args)
+    cbs = _floats(args.controller_bandwidths, "controller-bandwidths")
+    obs = _floats(args.observer_bandwidths, "observer-bandwidths")
+    modes = tuple(m.strip() for m in args.ff_modes.split(",") if m.strip())
+    rows = design_search(sc, cbs, obs, ff_modes=modes, top=args.top, rank_by=args.rank_by)
+    if args.json:
+        print(_dumps({"scenario": sc.name, "configurations": rows}).replace("\n", " "))
+    else:
+        if not rows:
+            print(f"{sc.name}: no configuration in the grid gives a stable whole-team loop")
+        else:
+            print(f"{sc.name}: {len(rows)} stable configurations, ranked by the predicted formation error ({args.rank_by} model)")
+            print(f"{'rank':>4} {'ff mode':>10} {'ctrl bw':>8} {'obs bw':>7} {'pred. error [m]':>16} {'sampled [m]':>12} {'spectral r.':>12} {'noise gain':>11}")
+            for d in rows:
+                ob = "-" if d["observer_bandwidth"] is None else f"{d['observer_bandwidth']:g}"
+                ng = "-" if d["noise_gain"] is None else f"{d['noise_gain']:.3g}"
+                print(f"{d['rank']:>4} {d['ff_mode']:>10} {d['controller_bandwidth']:>8g} {ob:>7} {d['predicted_formation_error']:>16.4g} "
+                      f"{d['predicted_formation_error_sampled']:>12.4g} {d['spectral_radius']:>12.6f} {ng:>11}")
+    if args.write:
+        if not rows:
+            raise FlatformError("--write: nothing to write, no stable configuration was found; widen the grid")
+        best = sc.with_overrides({**rows[0]["overrides"], "name": f"{sc.name}-designed", "faithful": False,
+                                  "description": f"Designed by `flatform design` from {sc.name}: {rows[0]['overrides']}"})
+        atomic_write_text(args.write, scenario_to_toml(best))
+        print(f"wrote {args.write} (rank 1)")
+    return 0
+
+
 def cmd_animate(args: argparse.Namespace) -> int:
     from .animate import animate, find_result
 
@@ -283,6 +328,18 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--compact", action="store_true", help=argparse.SUPPRESS)
     _add_overrides(a)
     a.set_defaults(func=cmd_analyze)
+
+    g = sub.add_parser("design", help="search gains and feedforward mode for a stable whole-team loop; write the best as a scenario")
+    g.add_argument("scenario")
+    g.add_argument("--controller-bandwidths", default="0.2,0.3,0.45,0.6,0.8,1.0,1.5,2.0", help="rad/s, comma-separated (all X/Y poles at -w)")
+    g.add_argument("--observer-bandwidths", default="5,10,20,30,40,50", help="rad/s, comma-separated (all observer poles at -w)")
+    g.add_argument("--ff-modes", default="none,observer", help="comma-separated: none, observer, ideal")
+    g.add_argument("--top", type=int, default=10)
+    g.add_argument("--rank-by", choices=["continuous", "sampled"], default="sampled")
+    g.add_argument("--write", metavar="PATH", help="write the rank-1 configuration as a scenario TOML file")
+    g.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    _add_overrides(g)
+    g.set_defaults(func=cmd_design)
 
     c = sub.add_parser("check", help="validate a scenario only (exit 2 and the field path if invalid; warnings for unstable gains)")
     c.add_argument("scenario")

@@ -86,7 +86,7 @@ def plot_formation_error(results: Sequence[tuple[str, Result]], title: str = "")
         t = ds["time"].values
         e = np.linalg.norm(ds["formation_error"].values[..., :2], axis=-1)
         for i in range(e.shape[1]):
-            ax.plot(t, e[:, i], color=_COLORS[i % len(_COLORS)], lw=1.0, label=f"agent {i + 1}" if e.shape[1] <= 10 else None)
+            ax.plot(t, e[:, i], color=_COLORS[i % len(_COLORS)], lw=1.0, ls="--" if i % 2 else "-", label=f"agent {i + 1}" if e.shape[1] <= 10 else None)
         ax.set_ylabel("|e_i| [m]")
         ax.set_title(f"{name} ({res.status})", fontsize=9)
         ax.grid(alpha=0.3)
@@ -128,7 +128,7 @@ def plot_altitudes(results: Sequence[tuple[str, Result]], title: str = "") -> pl
         t = ds["time"].values
         Z = ds["states"].values[..., 2]
         for i in range(Z.shape[1]):
-            ax.plot(t, Z[:, i], color=_COLORS[i % len(_COLORS)], lw=1.0, label=f"agent {i + 1}" if Z.shape[1] <= 10 else None)
+            ax.plot(t, Z[:, i], color=_COLORS[i % len(_COLORS)], lw=1.0, ls="--" if i % 2 else "-", label=f"agent {i + 1}" if Z.shape[1] <= 10 else None)
         ax.plot(t, ds["desired"].values[:, 0, 2], "k--", lw=0.8, label="desired")
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("time [s]")

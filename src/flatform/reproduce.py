@@ -83,6 +83,7 @@ def _variant_metrics(res: Result) -> dict[str, Any]:
         "lag_s": m["lag_s"],
         "max_tilt_deg": m["max_tilt_deg"],
         "saturation_fraction": m["saturation_fraction"],
+        "error_growth_ratio": m.get("error_growth_ratio", math.nan),
         "per_agent": m["per_agent"],
         "wall_time_s": float(res.dataset.attrs["wall_time_s"]),
     }
@@ -224,6 +225,14 @@ def _report_md(preset: ReproductionPreset, metrics: dict[str, Any], figures: lis
                     lines.append(f"- `{name}` {m['exit_status']}: {m['exit_reason']}. Its data up to that point is in `{name}.nc`.")
             lines.append("")
             lines.append("A faithful preset uses the printed numbers; when they do not do what the paper says, the run shows it.")
+    for name, m in v.items():
+        g = m.get("error_growth_ratio")
+        if m["exit_status"] == "completed" and isinstance(g, float) and g > 1.2:
+            lines.append(
+                f"- `{name}` completed but its formation error is still growing: the RMS error of the last quarter of "
+                f"the run is {_fmt(g)}x that of the quarter before (an unstable loop held back only by the tilt clamp or "
+                "the run's length)."
+            )
     lines.append("")
     lines.append("## Files")
     lines.append("")

@@ -243,6 +243,16 @@ def compute_metrics(ds: xr.Dataset, settle_time: float | None = None) -> dict[st
         "formation_error_max_after_settle_m": _max(e_xy[after]),
         "per_agent": {},
     }
+    # still growing? RMS over the last quarter of the run against the quarter before it
+    tv = t[valid]
+    if tv.size >= 8:
+        q3 = (tv >= tv[0] + 0.5 * (tv[-1] - tv[0])) & (tv < tv[0] + 0.75 * (tv[-1] - tv[0]))
+        q4 = tv >= tv[0] + 0.75 * (tv[-1] - tv[0])
+        ev = e_xy[valid]
+        r3, r4 = _rms(ev[q3]), _rms(ev[q4])
+        out["error_growth_ratio"] = r4 / r3 if r3 > 0 else math.nan
+    else:
+        out["error_growth_ratio"] = math.nan
     alt = fe[..., 2]
     out["altitude_error_rms_m"] = _rms(alt[after])
     out["altitude_error_max_m"] = _max(alt[after])

@@ -1,0 +1,44 @@
+"""`flatform design` and `flatform analyze --json` from the command line."""
+
+from __future__ import annotations
+
+import json
+
+from flatform.analysis import analyze
+from flatform.cli import main
+from flatform.scenario_io import load_scenario
+
+
+def test_design_writes_a_stable_scenario(tmp_path, capsys):
+    out = tmp_path / "designed.toml"
+    rc = main(["design", "paper-simulation/with-feedforward", "--controller-bandwidths", "0.3,0.45,2.0",
+               "--observer-bandwidths", "10,50", "--top", "3", "--write", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "stable configurations" in text and "observer" in text
+    sc = load_scenario(out)
+    assert sc.controller.gains.bandwidth == 0.45 and sc.observer.bandwidth == 50.0 and sc.feedforward.mode == "observer"
+    a = analyze(sc)
+    assert a["network"]["stable"] and a["network"]["spectral_radius"] < 1.0
+    # no feedforward on the same grid: predicted error about the circle's radius
+    assert a["predicted_formation_error_sampled"] < 0.05
+
+
+def test_design_json_and_bad_grid(capsys):
+    assert main(["design", "paper-simulation/with-feedforward", "--controller-bandwidths", "0.45", "--observer-bandwidths", "50", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    modes = {d["ff_mode"] for d in data["configurations"]}
+    assert modes == {"none", "observer"}
+    rows = {d["ff_mode"]: d for d in data["configurations"]}
+    assert rows["observer"]["predicted_formation_error_sampled"] < rows["none"]["predicted_formation_error_sampled"] / 100
+    assert main(["design", "paper-simulation", "--controller-bandwidths", "fast"]) == 2
+    assert "comma-separated" in capsys.readouterr().err
+
+
+def test_analyze_json_is_one_object(capsys):
+    assert main(["analyze", "paper-simulation/without-feedforward", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    net = data["network"]
+    assert net["stable"] is False and abs(net["max_real_part"] - 0.22754) < 1e-4  # Table 2 on the ring
+    for key in ("agent_poles", "observer_poles", "gbar_eigenvalues", "network", "bounds"):
+        assert key in data
