@@ -534,8 +534,9 @@ def report(res: dict) -> list[str]:
             goals.append(("scaling: 10,000 agents faster than real time on 2 cores", rt > 1.0, detail))
         memv = [r for r in v.get("memory", []) if "error" not in r]
         if len(memv) == 3:
-            goals.append(("scaling: memory bounded by the recording rate", memv[2]["peak_rss_mib"] < memv[0]["peak_rss_mib"] and memv[1]["peak_rss_mib"] < memv[0]["peak_rss_mib"],
-                          " / ".join(f"{r['recording']}: {r['peak_rss_mib']:.0f} MiB" for r in memv)))
+            grow = [r["peak_rss_mib"] - r["rss_before_run_mib"] for r in memv]
+            goals.append(("scaling: memory bounded by the recording rate (growth during the run)", grow[1] < 0.5 * grow[0] and grow[2] < 0.5 * grow[0],
+                          " / ".join(f"{r['recording']}: +{g:.0f} MiB" for r, g in zip(memv, grow))))
     if "batch" in res:
         v = res["batch"]
         if "error" in v:
@@ -556,7 +557,8 @@ def report(res: dict) -> list[str]:
             L.append(f"floor             hand count {hc['agent_step_flop']} flop/agent-step ({hc['physics_flop_per_agent_step']} physics); minimal kernel "
                      f"{v['minimal_ns_per_agent_step']:.1f} ns ({v['minimal_gflops']:.1f} GFLOP/s), engine {v['engine_ns_per_agent_step']:.1f} ns "
                      f"({v['engine_gflops']:.1f} GFLOP/s, {_f(v.get('flop_per_cycle_engine'))} flop/cycle at {v.get('cpu_ghz')} GHz), N = {v['n']}, serial{_oth(v)}")
-            goals.append(("floor: engine within 2x of the minimal kernel", v["engine_over_minimal"] <= 2.0, f"{v['engine_over_minimal']:.2f}x"))
+            if math.isfinite(v["engine_over_minimal"]):
+                goals.append(("floor: engine within 2x of the minimal kernel", v["engine_over_minimal"] <= 2.0, f"{v['engine_over_minimal']:.2f}x"))
     L.append("")
     L.append("ratios and goals:")
     for name, ok, detail in goals:

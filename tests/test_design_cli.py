@@ -42,3 +42,20 @@ def test_analyze_json_is_one_object(capsys):
     assert net["stable"] is False and abs(net["max_real_part"] - 0.22754) < 1e-4  # Table 2 on the ring
     for key in ("agent_poles", "observer_poles", "gbar_eigenvalues", "network", "bounds"):
         assert key in data
+
+
+def test_design_chooses_saturation_bounds_by_simulation(tmp_path, capsys):
+    """The linear analysis cannot rank bounds (saturation inactive); the simulation can: with the
+    observer starting from zero, unbounded feedforward tips the vehicles over in the first
+    steps (Remark 5) while the paper's bounds (33)-(34) keep the run and reach ~1 cm."""
+    out = tmp_path / "b.toml"
+    rc = main(["design", "paper-simulation/with-feedforward", "--controller-bandwidths", "0.45", "--observer-bandwidths", "50",
+               "--bounds", "inf,3.5e-3,3.5e-4,3.5e-5;inf,inf,inf,inf", "--simulate-top", "1", "--write", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    lines = [ln for ln in text.splitlines() if "observer" in ln and ("completed" in ln or "diverged" in ln)]
+    assert "completed" in lines[0] and "0.0035" in lines[0] and "diverged" in lines[1]
+    rms = float(lines[0].split()[-1])
+    assert rms < 0.02
+    sc = load_scenario(out)
+    assert sc.feedforward.mode == "observer-saturated" and sc.feedforward.bounds[1] == 3.5e-3

@@ -1265,3 +1265,81 @@ def design_search(
     for k, d in enumerate(out, 1):
         d["rank"] = k
     return _jsonify(out)
+
+
+def refine_by_simulation(
+    scenario: Scenario,
+    configurations: Sequence[dict[str, Any]],
+    bounds_candidates: Sequence[Sequence[float]],
+    t_convergence: float | None = None,
+    top: int | None = None,
+) -> list[dict[str, Any]]:
+    """Choose the saturation bounds (33)-(34) of stable configurations by simulation.
+
+    The linear analysis takes the saturation as inactive, so it cannot rank bounds; this
+    runs the full nonlinear simulator for every (configuration, bounds) pair and ranks by
+    the simulated RMS formation error after ``sim.settle_time``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The base scenario (as given to :func:`design_search`).
+    configurations : sequence of dict
+        Rows of :func:`design_search` (their ``overrides`` are applied).
+    bounds_candidates : sequence of (b1, b2, b3, b4)
+        Saturation bounds to try (``inf`` for no bound), m/s .. m/s^4.
+    t_convergence : float, optional
+        T_convergence of (34), s; default: the scenario's.
+    top : int, optional
+        Keep this many rows.
+
+    Returns
+    -------
+    list of dict
+        Each row: ``overrides`` (the configuration's plus ``feedforward.bounds`` and
+        ``feedforward.mode = "observer-saturated"`` for observer rows), ``bounds``,
+        ``simulated_rms_after_settle_m``, ``simulated_max_after_settle_m``,
+        ``exit_status``, and the analysis numbers of the configuration; sorted by simulated
+        error (diverged runs last).
+    """
+    from .sim.engine import simulate
+
+    if not bounds_candidates:
+        raise ParameterError("bounds_candidates is empty; give at least one (b1, b2, b3, b4)")
+    cands = []
+    for k, b in enumerate(bounds_candidates):
+        bb = tuple(float(v) for v in b)
+        if len(bb) != 4 or any(math.isnan(v) or v < 0 for v in bb):
+            raise ParameterError(f"bounds_candidates[{k}] = {list(b)!r} must be 4 numbers >= 0 (inf for no bound)")
+        cands.append(bb)
+    rows: list[dict[str, Any]] = []
+    for cfg in configurations:
+        ov = dict(cfg["overrides"])
+        tries = cands if cfg.get("ff_mode") == "observer" else [None]
+        for b in tries:
+            o = dict(ov)
+            if b is not None:
+                o["feedforward.mode"] = "observer-saturated"
+                o["feedforward.bounds"] = list(b)
+                if t_convergence is not None:
+                    o["feedforward.t_convergence"] = float(t_convergence)
+            res = simulate(scenario.with_overrides(o), warn=False)
+            m = res.metrics()
+            rows.append({
+                "overrides": o,
+                "ff_mode": cfg.get("ff_mode"),
+                "controller_bandwidth": cfg.get("controller_bandwidth"),
+                "observer_bandwidth": cfg.get("observer_bandwidth"),
+                "bounds": None if b is None else list(b),
+                "exit_status": res.status,
+                "simulated_rms_after_settle_m": m["formation_error_rms_after_settle_m"],
+                "simulated_max_after_settle_m": m["formation_error_max_after_settle_m"],
+                "predicted_formation_error_sampled": cfg.get("predicted_formation_error_sampled"),
+            })
+    rows.sort(key=lambda d: (d["exit_status"] != "completed", d["simulated_rms_after_settle_m"]
+                             if math.isfinite(d["simulated_rms_after_settle_m"]) else math.inf))
+    out = rows[: int(top)] if top else rows
+    for k, d in enumerate(out, 1):
+        d["rank"] = k
+    # JSON-safe numbers, but the overrides keep inf so they can be applied again
+    return [dict(_jsonify(d), overrides=d["overrides"]) for d in out]

@@ -251,6 +251,25 @@ def cmd_design(args: argparse.Namespace) -> int:
                 ng = "-" if d["noise_gain"] is None else f"{d['noise_gain']:.3g}"
                 print(f"{d['rank']:>4} {d['ff_mode']:>10} {d['controller_bandwidth']:>8g} {ob:>7} {d['predicted_formation_error']:>16.4g} "
                       f"{d['predicted_formation_error_sampled']:>12.4g} {d['spectral_radius']:>12.6f} {ng:>11}")
+    if args.bounds and rows:
+        from .analysis import refine_by_simulation
+
+        cands = []
+        for grp in args.bounds.split(";"):
+            vals = _floats(grp.replace("inf", "Infinity"), "bounds")
+            if len(vals) != 4:
+                raise FlatformError(f"--bounds {grp!r}: each candidate is 4 numbers b1,b2,b3,b4 (inf for no bound), separated by ';'")
+            cands.append(vals)
+        rows = refine_by_simulation(sc, rows[: args.simulate_top], cands, top=args.top)
+        if not args.json:
+            print(f"simulated (top {args.simulate_top} x {len(cands)} bound sets), ranked by the simulated RMS formation error after settling:")
+            print(f"{'rank':>4} {'ff mode':>10} {'ctrl bw':>8} {'obs bw':>7} {'bounds b1..b4':>36} {'exit':>10} {'sim. RMS [m]':>13}")
+            for d in rows:
+                ob = "-" if d["observer_bandwidth"] is None else f"{d['observer_bandwidth']:g}"
+                bd = "-" if d["bounds"] is None else ",".join("inf" if v is None else f"{v:g}" for v in d["bounds"])
+                print(f"{d['rank']:>4} {d['ff_mode']:>10} {d['controller_bandwidth']:>8g} {ob:>7} {bd:>36} {d['exit_status']:>10} {d['simulated_rms_after_settle_m']:>13.4g}")
+        else:
+            print(_dumps({"scenario": sc.name, "simulated": rows}).replace("\n", " "))
     if args.write:
         if not rows:
             raise FlatformError("--write: nothing to write, no stable configuration was found; widen the grid")
@@ -336,6 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--ff-modes", default="none,observer", help="comma-separated: none, observer, ideal")
     g.add_argument("--top", type=int, default=10)
     g.add_argument("--rank-by", choices=["continuous", "sampled"], default="sampled")
+    g.add_argument("--bounds", metavar="B1,B2,B3,B4;...", help="saturation bounds (33) to try by simulation on the best configurations, e.g. 'inf,3.5e-3,3.5e-4,3.5e-5;inf,inf,inf,inf'")
+    g.add_argument("--simulate-top", type=int, default=3, help="with --bounds: how many of the best configurations to simulate")
     g.add_argument("--write", metavar="PATH", help="write the rank-1 configuration as a scenario TOML file")
     g.add_argument("--json", action="store_true", help="one JSON object on stdout")
     _add_overrides(g)

@@ -83,8 +83,8 @@ _OPTS = dict(cache=_CACHE, error_model="numpy")  # numpy error model: no divide-
 # ---- physics block layout: one buffer of NROW rows x W lanes per block ------------------
 W = 8  # lanes (agents) per block
 LANE_QUANTUM = 4  # a block computes a multiple of 4 lanes (pad lanes copy a real agent)
-R_X, R_XT, R_K1, R_K2, R_K3, R_K4, R_U, R_PAR = 0, 12, 24, 36, 48, 60, 72, 76  # row offsets
-NROW = 81  # 12 x, 12 stage state, 4 x 12 slopes, 4 inputs, 5 parameters (m, Ixx, Iyy, Izz, g)
+R_X, R_XT, R_K, R_KSUM, R_U, R_PAR = 0, 12, 24, 36, 48, 52  # row offsets
+NROW = 57  # 12 x, 12 stage state, 12 slope, 12 slope sum, 4 inputs, 5 parameters (m, Ixx, Iyy, Izz, g)
 
 #: arguments up to this magnitude (rad) use the vectorizable polynomial sin/cos; the
 #: reduction is exact for |x| < 2^20 pi/2 ~ 1.6e6, so this leaves a wide margin
@@ -223,22 +223,35 @@ def _rhs_block(B, src, dst, nl):
 
 @nb.njit(**_OPTS)
 def _rk4_block(B, dt, nsub, nl):
-    """``nsub`` classic RK4 steps of size dt of lanes [0, nl), input held (zero-order hold)."""
+    """``nsub`` classic RK4 steps of size dt of lanes [0, nl), input held (zero-order hold).
+
+    x+ = x + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sum accumulated left to right as Python
+    evaluates it (so the same rounding), with one right-hand-side call site: every stage
+    reads rows R_XT and writes rows R_K (constant offsets, what LLVM needs to vectorize),
+    and the kernel compiles one copy of the right-hand side instead of four.
+    """
     h2 = 0.5 * dt
     h6 = dt / 6.0
     for _ in range(nsub):
-        _rhs_block(B, R_X, R_K1, nl)
         for i in range(12 * W):
-            B[R_XT * W + i] = B[R_X * W + i] + h2 * B[R_K1 * W + i]
-        _rhs_block(B, R_XT, R_K2, nl)
-        for i in range(12 * W):
-            B[R_XT * W + i] = B[R_X * W + i] + h2 * B[R_K2 * W + i]
-        _rhs_block(B, R_XT, R_K3, nl)
-        for i in range(12 * W):
-            B[R_XT * W + i] = B[R_X * W + i] + dt * B[R_K3 * W + i]
-        _rhs_block(B, R_XT, R_K4, nl)
-        for i in range(12 * W):
-            B[R_X * W + i] = B[R_X * W + i] + h6 * (B[R_K1 * W + i] + 2.0 * B[R_K2 * W + i] + 2.0 * B[R_K3 * W + i] + B[R_K4 * W + i])
+            B[R_XT * W + i] = B[R_X * W + i]
+        for stage in range(4):
+            _rhs_block(B, R_XT, R_K, nl)
+            if stage == 0:
+                for i in range(12 * W):
+                    B[R_KSUM * W + i] = B[R_K * W + i]
+                    B[R_XT * W + i] = B[R_X * W + i] + h2 * B[R_K * W + i]
+            elif stage == 1:
+                for i in range(12 * W):
+                    B[R_KSUM * W + i] = B[R_KSUM * W + i] + 2.0 * B[R_K * W + i]
+                    B[R_XT * W + i] = B[R_X * W + i] + h2 * B[R_K * W + i]
+            elif stage == 2:
+                for i in range(12 * W):
+                    B[R_KSUM * W + i] = B[R_KSUM * W + i] + 2.0 * B[R_K * W + i]
+                    B[R_XT * W + i] = B[R_X * W + i] + dt * B[R_K * W + i]
+            else:
+                for i in range(12 * W):
+                    B[R_X * W + i] = B[R_X * W + i] + h6 * (B[R_KSUM * W + i] + B[R_K * W + i])
 
 
 # ---- latency path: one agent at a time with libm (teams of fewer than LANE_QUANTUM) ----
@@ -358,10 +371,10 @@ def rk4_hold_py(x, u, m, ixx, iyy, izz, g, dt, nsub):
 def rhs_py(x, u, m, ixx, iyy, izz, g):
     """Test hook: x_dot of one agent (the engine's block right-hand side)."""
     B = _lane_buffer(x, u, m, ixx, iyy, izz, g)
-    _rhs_block(B, R_X, R_K1, LANE_QUANTUM)
+    _rhs_block(B, R_X, R_K, LANE_QUANTUM)
     out = np.empty(12)
     for j in range(12):
-        out[j] = B[(R_K1 + j) * W]
+        out[j] = B[(R_K + j) * W]
     return out
 
 
