@@ -67,7 +67,7 @@ _PO = K.R_PAR * W
 _UO = K.R_U * W
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=False, error_model="numpy")  # not cached: it inlines flatform.sim._kernels, whose changes numba's cache would not see
 def _control_min(BLK, ZS, OFF, AD, BD, k, dt_ctrl, n, g, m, ixx, iyy, izz, kx, kz1, kz2, kpsi1, kpsi2, radius, omega, fmax, tq):
     """The control arithmetic for every agent of a ring (leader 0 on a circle), minimal.
 
@@ -132,7 +132,7 @@ def _control_min(BLK, ZS, OFF, AD, BD, k, dt_ctrl, n, g, m, ixx, iyy, izz, kx, k
             B[_UO + (1 + a) * W + l] = min(max(u[1 + a], -tq), tq)
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=False, error_model="numpy")  # not cached: it inlines flatform.sim._kernels, whose changes numba's cache would not see
 def minimal_kernel(BLK, ZS, OFF, AD, BD, n_steps, nsub, dt, n, g, m, ixx, iyy, izz, kx, kz1, kz2, kpsi1, kpsi2, radius, omega, fmax, tq):
     """``n_steps`` control periods of a ring of n agents, state kept in the block buffers."""
     nblocks = BLK.shape[0]

@@ -48,13 +48,25 @@ def _peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def _settle() -> None:
+    """Collect and freeze the garbage of imports and compiles before timing: a process that
+    has just compiled the kernels otherwise pays ~25 ms gen-2 collections during runs."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 def _best(fn, repeats: int):
-    """(best wall seconds, last return value) of ``repeats`` calls."""
+    """(best wall seconds, result of the best call) of ``repeats`` calls."""
+    _settle()
     best, out = math.inf, None
     for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t0)
+        r = fn()
+        d = time.perf_counter() - t0
+        if d < best:
+            best, out = d, r
     return best, out
 
 
@@ -140,7 +152,7 @@ def case_vs_rotorpy(quick: bool) -> dict:
     out["flatform_first_call_s"] = time.perf_counter() - t0  # compile or cache load + run
     reps = 5 if quick else 20
     e2e, res = _best(lambda: flatform.simulate(sc, warn=False), reps)
-    kern = min(flatform.simulate(sc, warn=False).dataset.attrs["wall_time_s"] for _ in range(reps))
+    kern = min(float(flatform.simulate(sc, warn=False).dataset.attrs["wall_time_s"]) for _ in range(reps))
     ds = res.dataset
     err = np.linalg.norm(ds["formation_error"].values[:, 0, :], axis=-1)
     out.update(
@@ -183,7 +195,7 @@ def _paper_child(quick: bool) -> dict:
     t0 = time.perf_counter()
     r = flatform.simulate(sc, warn=False)
     first = time.perf_counter() - t0
-    run, r = _best(lambda: flatform.simulate(sc, warn=False), 2 if quick else 5)
+    run, r = _best(lambda: flatform.simulate(sc, warn=False), 3 if quick else 10)
     t_end = float(r.time[-1])
     t0 = time.perf_counter()
     r.metrics()
@@ -214,7 +226,7 @@ def scaling_scenario(n: int, graph: str, duration: float, parallel: str = "auto"
     """N agents hovering in a polygon formation (1 m or more apart), ring or random geometric
     graph (mean degree 6; one leader per connected component), exact law (14)-(15), 1 kHz /
     50 Hz. Feedforward "none" by default: with the observer (or the ideal oracle) feedforward
-    these rings diverge within 3-15 s on both backends (see benchmarks/README.md), and a run
+    these rings diverge after 11-30 s on both backends (see benchmarks/README.md), and a run
     that stops early measures nothing; the observer costs ~10 flop per agent-step (1 %)."""
     from flatform.graph import Topology
 
@@ -254,14 +266,18 @@ def _scaling_child(spec: dict) -> dict:
     # The first full-size run of a fresh process pays this VM's first touch of new memory
     # (about 10 us per 4 KiB page here, measured; ~0.25 us on bare metal) for the record
     # arrays; the runs after it reuse pages. Both are reported; the table shows the best.
+    _settle()
     t0 = time.perf_counter()
     r = once()
     first_e2e, first_kern = time.perf_counter() - t0, float(r.dataset.attrs["wall_time_s"])
-    del r
-    e2e, r = _best(once, spec.get("repeats", 1))
+    e2e, kern = first_e2e, first_kern
+    for _ in range(spec.get("repeats", 1)):
+        del r
+        t0 = time.perf_counter()
+        r = once()
+        e2e = min(e2e, time.perf_counter() - t0)
+        kern = min(kern, float(r.dataset.attrs["wall_time_s"]))
     steps = sc.team.n_agents * round(float(r.time[-1]) / sc.sim.dt_physics)
-    kern = min(float(r.dataset.attrs["wall_time_s"]), first_kern)
-    e2e = min(e2e, first_e2e)
     return {**spec, "status": r.status, "t_end_s": float(r.time[-1]), "kernel_ns_per_agent_step": kern * 1e9 / steps,
             "e2e_ns_per_agent_step": e2e * 1e9 / steps, "real_time_factor_kernel": float(r.time[-1]) / kern,
             "first_run_kernel_ns_per_agent_step": first_kern * 1e9 / steps, "first_run_e2e_ns_per_agent_step": first_e2e * 1e9 / steps,
@@ -366,20 +382,25 @@ def _floor_child(quick: bool) -> dict:
     try:
         import floor
 
-        minimal = floor.measure(n, steps, 3)
+        floor.measure(n, 5, 1)  # compile
         hc = floor.HAND_COUNT
     except (ImportError, AttributeError) as exc:  # an engine without the block kernels
-        minimal, hc = {"ns_per_agent_step": math.nan, "error": repr(exc)}, {"agent_step_flop": 1071, "physics_flop_per_agent_step": 1044}
+        floor, hc = None, {"agent_step_flop": 1071, "physics_flop_per_agent_step": 1044}
     # the same arithmetic as the minimal kernel: exact law with the observer feedforward (at
     # the hover equilibrium, so that it does not diverge), records once at the start and end
     sc = scaling_scenario(n, "ring", steps * 0.02, "off", record_every=10 ** 6, record_estimates=False, feedforward="observer", error_std=0.0)
     Simulator(sc.with_overrides({"sim.duration": 0.04})).run()
-    best = math.inf
-    for _ in range(3):
+    _settle()
+    best, minimal = math.inf, {"ns_per_agent_step": math.inf if floor else math.nan}
+    for _ in range(5):  # interleaved, so that a slow spell of the machine hits both
         r = Simulator(sc).run()
         if r.status != "completed":
             raise RuntimeError(f"floor: the engine run did not complete: {r.reason}")
         best = min(best, float(r.dataset.attrs["wall_time_s"]))
+        if floor:
+            m = floor.measure(n, steps, 1)
+            if m["ns_per_agent_step"] < minimal["ns_per_agent_step"]:
+                minimal = m
     engine_ns = best * 1e9 / (n * steps * 20)
     ghz = _cpu_ghz()
     return {"hand_count": hc, "minimal_ns_per_agent_step": minimal["ns_per_agent_step"], "engine_ns_per_agent_step": engine_ns,
@@ -484,6 +505,7 @@ def report(res: dict) -> list[str]:
                      f"first call (compile or cache load) {_f(v.get('flatform_first_call_s'))} s; rms error {_f(v.get('flatform_rms_tracking_error_m'))} m{_oth(v)}")
             if v.get("rotorpy_s_per_vehicle_s") is None:
                 L.append(f"vs-rotorpy        SKIP RotorPy: {v.get('rotorpy_skipped')}")
+                goals.append(("vs-rotorpy: flatform >= 1,000x cheaper (end to end)", None, "not evaluated: " + str(v.get("rotorpy_skipped"))))
             else:
                 L.append(f"vs-rotorpy        RotorPy {v.get('rotorpy_version')} {_f(v['rotorpy_s_per_vehicle_s'])} s/vehicle-s "
                          f"(sim_rate {v.get('rotorpy_sim_rate_hz')} Hz, rms error {_f(v.get('rotorpy_rms_tracking_error_m'))} m)")
@@ -518,13 +540,12 @@ def report(res: dict) -> list[str]:
             L.append(f"scaling/memory    N={r['n']} {r['t_end_s']:.1f} s, {r['recording']:40s} peak {r['peak_rss_mib']:7.0f} MiB "
                      f"({r['n_records']} records; before the run {r['rss_before_run_mib']:.0f} MiB){_oth(r)}")
         ok = [r for r in rows if "error" not in r]
-        best = {}
-        for r in ok:
-            key = (r["n"], r["graph"])
-            best[key] = min(best.get(key, math.inf), r["kernel_ns_per_agent_step"])
-        if (4, "ring") in best and (10000, "ring") in best:
-            q = best[(10000, "ring")] / best[(4, "ring")]
-            goals.append(("scaling: ns/agent-step at N = 10,000 within 1.5x of N = 4", q <= 1.5, f"{best[(10000, 'ring')]:.1f} / {best[(4, 'ring')]:.1f} = {q:.2f}x (best of serial/parallel)"))
+        serial = {(r["n"], r["graph"]): r["kernel_ns_per_agent_step"] for r in ok if r["parallel"] == "off"}
+        if (4, "ring") in serial and (10000, "ring") in serial:
+            q = serial[(10000, "ring")] / serial[(4, "ring")]
+            goals.append(("scaling: ns/agent-step at N = 10,000 within 1.5x of N = 4", q <= 1.5,
+                          f"ring, serial: {serial[(10000, 'ring')]:.1f} / {serial[(4, 'ring')]:.1f} = {q:.2f}x"
+                          + (f"; random geometric {serial[(10000, 'rgg')]:.1f} ns" if (10000, "rgg") in serial else "")))
         big = [r for r in ok if r["n"] == 10000]
         if big:
             rt = max(r["real_time_factor_kernel"] for r in big)
@@ -562,7 +583,7 @@ def report(res: dict) -> list[str]:
     L.append("")
     L.append("ratios and goals:")
     for name, ok, detail in goals:
-        L.append(f"  [{'met' if ok else 'NOT MET'}] {name}: {detail}")
+        L.append(f"  [{'skipped' if ok is None else ('met' if ok else 'NOT MET')}] {name}: {detail}")
     return L
 
 

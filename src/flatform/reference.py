@@ -195,7 +195,8 @@ class _Base:
         return np.ascontiguousarray(out.reshape(tt.shape + (k + 1, 4)), dtype=np.float64)
 
     def _evaluate(self, t: np.ndarray, order: int) -> np.ndarray:  # pragma: no cover
-        raise NotImplementedError
+        # every concrete reference overrides this (the contract of the Reference protocol)
+        raise TypeError(f"{type(self).__name__} must implement _evaluate(t, order)")
 
 
 def _sin_cos_derivatives(theta: np.ndarray, w: float, order: int) -> tuple[np.ndarray, np.ndarray]:

@@ -653,7 +653,9 @@ def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indic
     ZN = np.empty((n, 5))
     ZREC = np.zeros((n, 3, 5))
     nblocks = (n + W - 1) // W
-    BLK = np.empty((0 if scalar_physics else nblocks, NROW * W))
+    # zeros, not empty: the stage updates sweep all W lanes, and lanes past the computed
+    # ones must not hold garbage (subnormal garbage made whole runs 6x slower)
+    BLK = np.zeros((0 if scalar_physics else nblocks, NROW * W))
     SCR = np.empty((n if scalar_physics else 0, 5, 12))
     n_rec = 0
     status = STATUS_RUNNING
