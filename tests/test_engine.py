@@ -155,3 +155,72 @@ def test_user_controller_on_numpy_backend():
     assert np.allclose(r.dataset["states"].values[-1, :, 2], r.dataset["states"].values[0, :, 2], atol=1e-9)
     with pytest.raises(ValueError, match="numpy backend"):
         Simulator(sc, backend="numba", controller=c)
+
+
+def _diverging(**over) -> Scenario:
+    return _sc(**{"controller.gains.preset": "explicit", "controller.gains.kx": [50.0, 1.0, 1.0, 0.1], "sim.duration": 20.0, "feedforward.mode": "none", **over})
+
+
+def test_a_diverged_run_freezes_while_the_rest_of_the_batch_goes_on():
+    scs = [_sc(**{"sim.duration": 10.0, "sim.seed": 1, "sensors.position_noise_std": 0.01}),
+           _diverging(**{"sim.duration": 10.0, "sim.seed": 2, "sensors.position_noise_std": 0.01}),
+           _sc(**{"sim.duration": 10.0, "sim.seed": 3, "controller.gains.bandwidth": 1.2})]
+    batch = simulate_batch(scs)
+    singles = [simulate(sc, warn=False) for sc in scs]
+    assert [s.status for s in singles] == ["completed", "diverged", "completed"]
+    ds = batch.dataset
+    assert list(ds["exit_status"].values) == ["completed", "diverged", "completed"]
+    assert batch.status == "diverged" and "run 1:" in batch.reason
+    assert np.array_equal(batch.time, singles[0].time) and batch.time[-1] == pytest.approx(10.0)
+    for k in (0, 2):
+        for var in ("states", "inputs", "guidance", "feedforward", "estimate"):
+            assert np.array_equal(ds[var].values[k], singles[k].dataset[var].values, equal_nan=True), (k, var)
+        assert ds["exit_reason"].values[k] == ""
+    bad = singles[1]
+    t_fail = bad.time[-1]
+    assert ds["t_end"].values[1] == pytest.approx(t_fail) and ds["t_end"].values[0] == pytest.approx(10.0)
+    nb_ = bad.time.size - 1  # the single run's records before its final (diverged) state
+    assert np.array_equal(batch.time[:nb_], bad.time[:nb_])
+    for var in ("states", "inputs", "guidance", "feedforward", "estimate"):
+        assert np.array_equal(ds[var].values[1, :nb_], bad.dataset[var].values[:nb_], equal_nan=True), var
+    assert np.all(np.isnan(ds["states"].values[1, nb_:]))  # frozen: the later records are NaN
+    assert ds["exit_reason"].values[1] == bad.reason.split(" (")[0] + " (" + bad.reason.split(" (")[1].split(" of run")[0] + ")"
+    # per run: Result.run(k) and its metrics report the run's own exit
+    r1 = batch.run(1)
+    assert r1.status == "diverged" and r1.reason == ds["exit_reason"].values[1]
+    m = batch.metrics()["runs"]
+    assert [x["exit_status"] for x in m] == ["completed", "diverged", "completed"]
+    assert m[1]["t_end_s"] == pytest.approx(t_fail) and np.isfinite(m[1]["formation_error_rms_m"])
+    assert m[0] == singles[0].metrics()
+    # a batch where every run completes
+    ok = simulate_batch([scs[0].with_overrides({"sim.duration": 1.0}), scs[2].with_overrides({"sim.duration": 1.0})])
+    assert ok.status == "completed" and list(ok.dataset["exit_status"].values) == ["completed", "completed"]
+
+
+def test_batch_divergence_parallel_equals_serial_and_saves(tmp_path):
+    scs = [_sc(**{"sim.duration": 8.0}), _diverging(**{"sim.duration": 8.0}), _sc(**{"sim.duration": 8.0, "sim.seed": 5})]
+    a = simulate_batch([s.with_overrides({"sim.parallel": "on"}) for s in scs])
+    b = simulate_batch([s.with_overrides({"sim.parallel": "off"}) for s in scs])
+    for var in ("states", "inputs", "guidance"):
+        assert np.array_equal(a.dataset[var].values, b.dataset[var].values, equal_nan=True), var
+    assert list(a.dataset["exit_status"].values) == list(b.dataset["exit_status"].values)
+    back = Result.load(a.save(tmp_path / "batch.nc"))
+    assert list(back.dataset["exit_status"].values) == ["completed", "diverged", "completed"]
+    assert back.run(1).status == "diverged" and back.run(0).completed
+
+
+def test_result_builds_its_dataset_lazily():
+    import pickle
+
+    sc = _sc(**{"sim.duration": 0.5})
+    r = simulate(sc, warn=False)
+    assert r._ds is None  # status, reason, time, is_batch do not build it
+    assert r.status == "completed" and r.completed and r.reason == "" and not r.is_batch
+    assert np.allclose(r.time, np.arange(26) * 0.02) and r._ds is None
+    ds = r.dataset  # first access builds it once
+    assert r.dataset is ds and np.array_equal(r.time, ds["time"].values) and ds.attrs["exit_status"] == "completed"
+    again = simulate(sc, warn=False)
+    assert np.array_equal(pickle.loads(pickle.dumps(again)).dataset["states"].values, ds["states"].values)  # pickles (builds first)
+    b = simulate_batch([sc, sc.with_overrides({"sim.seed": 4})])
+    assert b.is_batch and b._ds is None and b.status == "completed"
+    assert b.dataset.sizes["run"] == 2 and b.run(1).completed

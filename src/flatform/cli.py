@@ -114,6 +114,11 @@ def _run_analysis(sc: Any) -> Any:
 # --------------------------------------------------------------------------------------
 # commands
 # --------------------------------------------------------------------------------------
+def _m(v: Any) -> str:
+    """A length in metres for a terminal line; n/a when not defined (e.g. no sample after settling)."""
+    return "n/a" if v is None or (isinstance(v, float) and v != v) else f"{v:.4g} m"
+
+
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from .presets import get_reproduction, reproduction_presets
     from .reproduce import reproduce
@@ -132,7 +137,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     metrics = reproduce(args.name, out, variants=args.variant, progress=None)
     print(f"{args.name}: wrote {out}/ (metrics.json, report.md, figures, data)")
     for v, m in metrics["variants"].items():
-        print(f"  {v:24s} {m['exit_status']:10s} RMS formation error {m['formation_error_rms_m']:.4g} m, after settling {m['formation_error_rms_after_settle_m']:.4g} m")
+        print(f"  {v:24s} {m['exit_status']:10s} RMS formation error {m['formation_error_rms_m']:.4g} m, after settling {_m(m['formation_error_rms_after_settle_m'])}")
     return 0
 
 
@@ -148,7 +153,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         metrics = reproduce(name, out / name, progress=None)
         print(f"{name}: wrote {out / name}/")
         for v, m in metrics["variants"].items():
-            print(f"  {v:24s} {m['exit_status']:10s} RMS formation error after settling {m['formation_error_rms_after_settle_m']:.4g} m")
+            print(f"  {v:24s} {m['exit_status']:10s} RMS formation error after settling {_m(m['formation_error_rms_after_settle_m'])}"
+                  + (f" (ended at {m['t_end_s']:.1f} s: {m['exit_reason']})" if m['exit_status'] != 'completed' else ""))
     return 0
 
 
@@ -267,7 +273,7 @@ def cmd_design(args: argparse.Namespace) -> int:
             for d in rows:
                 ob = "-" if d["observer_bandwidth"] is None else f"{d['observer_bandwidth']:g}"
                 bd = "-" if d["bounds"] is None else ",".join("inf" if v is None else f"{v:g}" for v in d["bounds"])
-                print(f"{d['rank']:>4} {d['ff_mode']:>10} {d['controller_bandwidth']:>8g} {ob:>7} {bd:>36} {d['exit_status']:>10} {d['simulated_rms_after_settle_m']:>13.4g}")
+                print(f"{d['rank']:>4} {d['ff_mode']:>10} {d['controller_bandwidth']:>8g} {ob:>7} {bd:>36} {d['exit_status']:>10} {_m(d['simulated_rms_after_settle_m']).replace(' m', ''):>13}")
         else:
             print(_dumps({"scenario": sc.name, "simulated": rows}).replace("\n", " "))
     if args.write:

@@ -10,6 +10,16 @@ derivatives 0..5), ``desired`` (r + d_i0), ``formation_error`` (eq. 28, X_i - r 
 
 Attributes: ``scenario`` (JSON), ``flatform_version``, ``seed``, ``exit_status``,
 ``exit_reason``, ``backend``, ``wall_time_s``.
+
+Batches: a run that diverges is frozen from its failing step on (its later records are
+NaN) while the other runs go on to the end. Per run, on the ``run`` dimension: the string
+coordinates ``exit_status`` ("completed" / "diverged", or "interrupted") and
+``exit_reason`` (coordinates, not data variables, so that NaN-aware comparisons over the
+data variables keep working), and the data variable ``t_end`` (s, the end of that run's
+data; ``ds["exit_status"]`` reads like a data variable). The attribute
+``exit_status`` of the batch is "completed" only if every run completed, and its
+``exit_reason`` lists the diverged runs' reasons. ``Result.run(k)`` moves run k's own
+status, reason and ``t_end_s`` into its attributes (so its ``metrics()`` report them).
 """
 
 from __future__ import annotations
@@ -19,7 +29,8 @@ import math
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from types import SimpleNamespace
+from typing import Any, Callable
 
 import numpy as np
 import xarray as xr
@@ -54,8 +65,21 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def make_result(sim: Any, times: np.ndarray, X: np.ndarray, U: np.ndarray, GP: np.ndarray, FF: np.ndarray | None, Z: np.ndarray | None, status: Any, reason: str, wall: float) -> "Result":
-    """Assemble a Result from the simulator's record arrays (n_rec, N = runs * n, ...)."""
+def make_result(sim: Any, times: np.ndarray, X: np.ndarray, U: np.ndarray, GP: np.ndarray, FF: np.ndarray | None, Z: np.ndarray | None, status: Any, reason: str, wall: float, runs: Any = None) -> "Result":
+    """Assemble a Result from the simulator's record arrays (n_rec, N = runs * n, ...).
+
+    ``runs``: (statuses, reasons, t_ends), one of each per run of a batch (the variables
+    ``exit_status``, ``exit_reason`` and ``t_end`` on the ``run`` dimension).
+    """
+    # only what the Dataset needs, taken now (the Simulator may change afterwards)
+    snap = SimpleNamespace(n_runs=sim.n_runs, n_agents=sim.n_agents, built=list(sim.built), scenarios=list(sim.scenarios),
+                           backend=sim.backend, dt=sim.dt, dt_ctrl=sim.dt_ctrl)
+    return Result._lazy(lambda: _build_dataset(snap, times, X, U, GP, FF, Z, status, reason, wall, runs),
+                        status=status.value, reason=reason, time=times, is_batch=sim.n_runs > 1)
+
+
+def _build_dataset(sim: Any, times: np.ndarray, X: np.ndarray, U: np.ndarray, GP: np.ndarray, FF: np.ndarray | None, Z: np.ndarray | None, status: Any, reason: str, wall: float, runs: Any = None) -> xr.Dataset:
+    """The Dataset of :func:`make_result`, built on the first access of ``Result.dataset``."""
     R, n = sim.n_runs, sim.n_agents
     nt = times.shape[0]
 
@@ -79,6 +103,11 @@ def make_result(sim: Any, times: np.ndarray, X: np.ndarray, U: np.ndarray, GP: n
         data_vars["feedforward"] = (("run", "time", "agent", "ff_order", "axis"), split(FF))
     if Z is not None:
         data_vars["estimate"] = (("run", "time", "agent", "axis", "est_order"), split(Z))
+    if R > 1:
+        if runs is None:
+            runs = ([status] * R, [reason] * R, [float(times[-1])] * R)
+        st, why, t_end = runs
+        data_vars["t_end"] = (("run",), np.asarray(t_end, dtype=float))
     coords = {
         "run": np.arange(R),
         "time": times,
@@ -91,6 +120,9 @@ def make_result(sim: Any, times: np.ndarray, X: np.ndarray, U: np.ndarray, GP: n
         "est_order": np.arange(5),
         "ref": ["X", "Y", "Z", "psi"],
     }
+    if R > 1:  # strings on the run axis: coordinates (NaN-aware comparisons of data variables fail on strings)
+        coords["exit_status"] = ("run", np.array([getattr(v, "value", v) for v in st], dtype=str))
+        coords["exit_reason"] = ("run", np.array(list(why), dtype=str))
     s0 = sim.scenarios[0]
     attrs = {
         "scenario": json.dumps(s0.model_dump(mode="json")),
@@ -112,7 +144,7 @@ def make_result(sim: Any, times: np.ndarray, X: np.ndarray, U: np.ndarray, GP: n
     ds = xr.Dataset(data_vars, coords=coords, attrs=attrs)
     if R == 1:
         ds = ds.isel(run=0, drop=True)
-    return Result(ds)
+    return ds
 
 
 class Result:
@@ -125,15 +157,47 @@ class Result:
     """
 
     def __init__(self, dataset: xr.Dataset) -> None:
-        self.dataset = dataset
+        self._ds: xr.Dataset | None = dataset
+        self._build: Callable[[], xr.Dataset] | None = None
+        self._head: dict[str, Any] = {}
+
+    @classmethod
+    def _lazy(cls, build: Callable[[], xr.Dataset], **head: Any) -> "Result":
+        """A Result whose Dataset is built by ``build()`` on first access of ``dataset``.
+
+        ``head`` holds ``status``, ``reason``, ``time`` and ``is_batch``, which the
+        accessors of the same names answer without building the Dataset.
+        """
+        r = cls.__new__(cls)
+        r._ds, r._build, r._head = None, build, head
+        return r
+
+    @property
+    def dataset(self) -> xr.Dataset:
+        if self._ds is None:
+            self._ds = self._build()
+            self._build = None
+            self._head = {}
+        return self._ds
+
+    @dataset.setter
+    def dataset(self, ds: xr.Dataset) -> None:
+        self._ds, self._build, self._head = ds, None, {}
+
+    def __getstate__(self) -> dict[str, Any]:  # pickling builds the Dataset (a closure does not pickle)
+        return {"_ds": self.dataset, "_build": None, "_head": {}}
 
     # -- accessors -------------------------------------------------------------------
     @property
     def status(self) -> str:
+        if self._ds is None:
+            return str(self._head["status"])
         return str(self.dataset.attrs["exit_status"])
 
     @property
     def reason(self) -> str:
+        if self._ds is None:
+            return str(self._head["reason"])
         return str(self.dataset.attrs.get("exit_reason", ""))
 
     @property
@@ -142,6 +206,8 @@ class Result:
 
     @property
     def time(self) -> np.ndarray:
+        if self._ds is None:
+            return self._head["time"]
         return self.dataset["time"].values
 
     @property
@@ -152,15 +218,24 @@ class Result:
 
     @property
     def is_batch(self) -> bool:
+        if self._ds is None:
+            return bool(self._head["is_batch"])
         return "run" in self.dataset.dims
 
     def run(self, k: int) -> "Result":
         """Run k of a batch as a single-run Result."""
         if not self.is_batch:
             raise IndexError("not a batch result")
-        ds = self.dataset.isel(run=k, drop=True)
-        if self.dataset.attrs.get("scenarios"):
-            ds.attrs["scenario"] = json.dumps(json.loads(self.dataset.attrs["scenarios"])[k])
+        full = self.dataset
+        ds = full.isel(run=k, drop=True)
+        if full.attrs.get("scenarios"):
+            ds.attrs["scenario"] = json.dumps(json.loads(full.attrs["scenarios"])[k])
+        # the run's own exit (a batch keeps going when one of its runs diverges)
+        if "exit_status" in full.variables:
+            ds.attrs["exit_status"] = str(full["exit_status"].values[k])
+            ds.attrs["exit_reason"] = str(full["exit_reason"].values[k])
+            ds.attrs["t_end_s"] = float(full["t_end"].values[k])
+            ds = ds.drop_vars([v for v in ("exit_status", "exit_reason", "t_end") if v in ds.variables])
         return Result(ds)
 
     def edges(self) -> list[tuple[int, int]]:
@@ -185,7 +260,7 @@ class Result:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "Result":
         with xr.open_dataset(path, engine="h5netcdf") as ds:
-            return cls(ds.load())
+            return cls(_run_strings(ds.load()))
 
     # -- metrics ---------------------------------------------------------------------
     def metrics(self, settle_time: float | None = None) -> dict[str, Any]:
@@ -193,6 +268,15 @@ class Result:
         if self.is_batch:
             return {"runs": [self.run(k).metrics(settle_time) for k in range(self.dataset.sizes["run"])]}
         return compute_metrics(self.dataset, settle_time)
+
+
+def _run_strings(ds: xr.Dataset) -> xr.Dataset:
+    """The per-run string variables as numpy unicode (NetCDF gives object arrays back)."""
+    for name in ("exit_status", "exit_reason"):
+        if name in ds.variables:
+            val = (ds[name].dims, np.asarray(ds[name].values).astype(str))
+            ds = ds.assign_coords({name: val}) if name in ds.coords else ds.assign({name: val})
+    return ds
 
 
 def _rms(a: np.ndarray) -> float:
@@ -227,15 +311,13 @@ def compute_metrics(ds: xr.Dataset, settle_time: float | None = None) -> dict[st
     X = ds["states"].values  # (nt, n, 12)
     fe = ds["formation_error"].values  # (nt, n, 3)
     valid = np.all(np.isfinite(X), axis=(1, 2))
-    after = (t >= settle_time) & valid
-    if not np.any(after):
-        after = valid
+    after = (t >= settle_time) & valid  # empty when the run ended before settling: n/a
     e_xy = np.linalg.norm(fe[..., :2], axis=-1)  # (nt, n)
     n = X.shape[1]
     out: dict[str, Any] = {
         "exit_status": ds.attrs["exit_status"],
         "exit_reason": ds.attrs.get("exit_reason", ""),
-        "t_end_s": float(t[-1]),
+        "t_end_s": float(ds.attrs.get("t_end_s", t[-1])),
         "settle_time_s": float(settle_time),
         "formation_error_rms_m": _rms(e_xy[valid]),
         "formation_error_max_m": _max(e_xy[valid]),

@@ -159,9 +159,11 @@ class QuadrotorParams:
             take-off mass with the indoor hull. Inertia diag(2.24e-3, 2.99e-3, 4.80e-3)
             kg m^2 and arm length 0.1785 m: grey-box identification of the AR.Drone 2.0,
             Q. Li, "Grey-box system identification of a quadrotor unmanned aerial
-            vehicle", MSc thesis, TU Delft, 2014 (rounded to three digits). Thrust limit
-            2 m g (assumption: thrust-to-weight ratio 2), torque limits from the arm
-            length and that thrust (assumption). Treat as representative, not measured.
+            vehicle", MSc thesis, TU Delft, 2014, rounded to three digits. That source was
+            not available to check here: treat the inertia as representative of the
+            vehicle's size, not as a measurement. Thrust limit 2 m g (assumption:
+            thrust-to-weight ratio 2), torque limits from the arm length and that thrust
+            (assumption).
         ``"crazyflie"``
             Bitcraze Crazyflie 2.0 with the numbers of RotorPy's ``crazyflie_params``
             (mass 0.03 kg, inertia diag(1.43e-5, 1.43e-5, 2.89e-5) kg m^2, arm

@@ -326,13 +326,14 @@ def _lanes(N, b):
 
 
 @nb.njit(inline="always", **_OPTS)
-def _gather(B, X, U, P, i0, nreal, ncomp):
+def _gather(B, X, U, P, i0, nreal, ncomp, FROZEN):
     for l in range(ncomp):
         i = i0 + min(l, nreal - 1)  # pad lanes copy the block's last agent
+        frozen = FROZEN[i] != 0  # a frozen lane computes a zero state (not written back)
         for j in range(12):
-            B[(R_X + j) * W + l] = X[i, j]
+            B[(R_X + j) * W + l] = 0.0 if frozen else X[i, j]
         for c in range(4):
-            B[(R_U + c) * W + l] = U[i, c]
+            B[(R_U + c) * W + l] = 0.0 if frozen else U[i, c]
         B[R_PAR * W + l] = P[i, P_M]
         B[(R_PAR + 1) * W + l] = P[i, P_IXX]
         B[(R_PAR + 2) * W + l] = P[i, P_IYY]
@@ -631,7 +632,7 @@ def _check_agent(X, i, tilt_cos_min, FAIL):
 
 def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indices, AD, BD, REF,
                   NOISE, rec_every, rec_start, REC_X, REC_U, REC_GP, REC_FF, REC_Z, rec_est, tilt_cos_min, FAIL,
-                  scalar_physics):
+                  scalar_physics, FROZEN):
     """Advance the team by ``n_steps`` control periods starting at global control step k0.
 
     ``scalar_physics``: integrate agent by agent with libm (the latency path, for runs of
@@ -642,6 +643,12 @@ def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indic
     Records control step k (state before its physics, input just computed) into row
     ``n_rec`` of the REC_* arrays when ``(k - rec_start) % rec_every == 0``. Returns
     (status, steps_done, n_records_written). ``FAIL`` (n,) gets per-agent codes.
+
+    ``FROZEN`` (n,): agents of runs that diverged earlier in a batch (set by the caller).
+    They are neither controlled nor integrated nor checked (their state stays as it was),
+    and their records are NaN; since runs are disjoint teams and lanes are independent,
+    the other agents' numbers do not change. The call returns as soon as an agent that is
+    not frozen fails, so the caller can freeze its run and call again.
     """
     n = X.shape[0]
     use_noise = NOISE.shape[0] > 0
@@ -670,44 +677,63 @@ def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indic
         # the ideal oracle: true derivatives of every agent under its held input
         if DER.shape[0] > 0:
             for i in nb.prange(n):
-                _true_derivs(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], DER[i])
+                if FROZEN[i] == 0:
+                    _true_derivs(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], DER[i])
         for i in nb.prange(n):
-            _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP, FF, ZREC, GV, FFL, ZN)
+            if FROZEN[i] == 0:
+                _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP, FF, ZREC, GV, FFL, ZN)
         if (k - rec_start) % rec_every == 0 and k >= rec_start:
             r = n_rec
             for i in nb.prange(n):
-                for j in range(12):
-                    REC_X[r, i, j] = X[i, j]
-                for j in range(4):
-                    REC_U[r, i, j] = U[i, j]
-                for j in range(3):
-                    REC_GP[r, i, j] = GP[i, j]
-                if rec_est:
-                    for o in range(4):
+                if FROZEN[i] != 0:
+                    for j in range(12):
+                        REC_X[r, i, j] = np.nan
+                    for j in range(4):
+                        REC_U[r, i, j] = np.nan
+                    for j in range(3):
+                        REC_GP[r, i, j] = np.nan
+                    if rec_est:
+                        for o in range(4):
+                            for a in range(3):
+                                REC_FF[r, i, o, a] = np.nan
                         for a in range(3):
-                            REC_FF[r, i, o, a] = FF[i, o, a]
-                    for a in range(3):
-                        for o in range(5):
-                            REC_Z[r, i, a, o] = ZREC[i, a, o]
+                            for o in range(5):
+                                REC_Z[r, i, a, o] = np.nan
+                else:
+                    for j in range(12):
+                        REC_X[r, i, j] = X[i, j]
+                    for j in range(4):
+                        REC_U[r, i, j] = U[i, j]
+                    for j in range(3):
+                        REC_GP[r, i, j] = GP[i, j]
+                    if rec_est:
+                        for o in range(4):
+                            for a in range(3):
+                                REC_FF[r, i, o, a] = FF[i, o, a]
+                        for a in range(3):
+                            for o in range(5):
+                                REC_Z[r, i, a, o] = ZREC[i, a, o]
             n_rec += 1
         # physics, zero-order hold
         if scalar_physics:
             for i in nb.prange(n):
-                _rk4_scalar(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub, SCR[i])
-                _check_agent(X, i, tilt_cos_min, FAIL)
+                if FROZEN[i] == 0:
+                    _rk4_scalar(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub, SCR[i])
+                    _check_agent(X, i, tilt_cos_min, FAIL)
         else:
             # in blocks of W agents (structure of arrays, vectorized across the lanes)
             for b in nb.prange(nblocks):
                 B = BLK[b]
                 i0, nreal, ncomp = _lanes(n, b)
-                _gather(B, X, U, P, i0, nreal, ncomp)
+                _gather(B, X, U, P, i0, nreal, ncomp, FROZEN)
                 _rk4_block(B, dt, nsub, ncomp)
                 for l in range(nreal):
-                    for j in range(12):
-                        X[i0 + l, j] = B[(R_X + j) * W + l]
-                    _check_agent(X, i0 + l, tilt_cos_min, FAIL)
+                    if FROZEN[i0 + l] == 0:
+                        for j in range(12):
+                            X[i0 + l, j] = B[(R_X + j) * W + l]
+                        _check_agent(X, i0 + l, tilt_cos_min, FAIL)
         for i in range(n):
-            if FAIL[i] != 0:
+            if FAIL[i] != 0 and FROZEN[i] == 0:
                 status = FAIL[i]
         if status != STATUS_RUNNING:
             return status, step + 1, n_rec

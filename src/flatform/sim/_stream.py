@@ -85,8 +85,13 @@ class RecordStream:
             idx = tuple(slice(n0, n1) if a == ax else slice(None) for a in range(var.ndim))
             f.variables[name][idx] = var.values
 
-    def finish(self, status: Any, reason: str, wall: float) -> Any:
-        """Write the exit status, close and rename the file; return a lazily-read Result."""
+    def finish(self, status: Any, reason: str, wall: float, runs: Any = None) -> Any:
+        """Write the exit status, close and rename the file; return a lazily-read Result.
+
+        ``runs``: (statuses, reasons, t_ends) per run of a batch, written as the variables
+        ``exit_status``, ``exit_reason`` (strings) and ``t_end`` (s) on the ``run`` dimension.
+        """
+        import h5py
         import xarray as xr
 
         from ..results import Result
@@ -97,10 +102,22 @@ class RecordStream:
         f.attrs["exit_status"] = status.value
         f.attrs["exit_reason"] = reason
         f.attrs["wall_time_s"] = float(wall)
+        if runs is not None:
+            st, why, t_end = runs
+            sdt = h5py.string_dtype()
+            for name, dt, data in (("exit_status", sdt, np.array([s.value for s in st], dtype=object)),
+                                   ("exit_reason", sdt, np.array(list(why), dtype=object)),
+                                   ("t_end", float, np.asarray(t_end, dtype=float))):
+                if name in f.variables:  # written with the first chunk as placeholders
+                    f.variables[name][...] = data
+                else:
+                    f.create_variable(name, ("run",), dtype=dt, data=data)
         f.close()
         self._file = None
         os.replace(self.tmp, self.path)
-        return Result(xr.open_dataset(self.path, engine="h5netcdf"))
+        from ..results import _run_strings
+
+        return Result(_run_strings(xr.open_dataset(self.path, engine="h5netcdf")))
 
     def abort(self) -> None:
         """Close and remove the temporary file (an error before any data was useful)."""

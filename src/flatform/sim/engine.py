@@ -240,6 +240,14 @@ class Simulator:
         NetCDF file in chunks of about ``STREAM_CHUNK_BYTES`` (see
         :mod:`flatform.sim._stream`) and the returned Result reads the file lazily, so the
         memory used no longer grows with the run's length.
+
+        Divergence: a single run stops at the control step where an agent fails (its
+        records end with the diverged state). In a batch, the failing run is frozen from
+        that step on (``FROZEN``: its agents are no longer controlled or integrated and
+        their later records, final sample included, are NaN) and the other runs go on, with
+        the same bits as alone: the kernel returns at the failure and is called again on the
+        rest of the chunk and its noise. The Result holds each run's status, reason and
+        ``t_end`` (see :mod:`flatform.results`).
         """
         from ..results import make_result
 
@@ -329,6 +337,11 @@ class Simulator:
         gp_last = None
         status = ExitStatus.COMPLETED
         reason = ""
+        # per run of a batch: a diverged run freezes (FROZEN) while the others go on
+        FROZEN = np.zeros(N, dtype=np.int64)
+        run_status = [ExitStatus.COMPLETED] * R
+        run_reason = [""] * R
+        run_t_end = [self.n_steps * self.dt_ctrl] * R
         bar = _Progress(self.n_steps, self.progress)
         t_wall = _time.perf_counter()
 
@@ -342,53 +355,90 @@ class Simulator:
                 flushed += written
                 written = 0
 
+        def why(code: int) -> str:
+            return "non-finite state" if code == K.STATUS_DIVERGED_NONFINITE else f"tilt beyond {s0.tilt_limit_deg} deg"
+
         try:
-            while k < self.n_steps:
+            stop = False
+            while k < self.n_steps and not stop:
                 m = min(chunk, self.n_steps - k)
                 if noisy:
                     NOISE = np.concatenate([rngs[r].standard_normal((m, n, 12)) * std[r] for r in range(R)], axis=1)
                 else:
                     NOISE = np.zeros((0, N, 12))
-                code, done, nrec = kernel(
-                    k, m, self.n_sub, self.dt, self.dt_ctrl, X, U, Z, DER, P, indptr_a, indices_a, AD, BD, REF,
-                    NOISE, rec_every, 0, REC_X[written:], REC_U[written:], REC_GP[written:],
-                    REC_FF[written:] if rec_est else REC_FF, REC_Z[written:] if rec_est else REC_Z, rec_est, tilt_cos, FAIL,
-                    n < K.LANE_QUANTUM,
-                )
-                written += nrec
-                k += done
-                if stream_to is not None:
-                    flush()
-                bar.update(k)
-                if code != K.STATUS_RUNNING:
-                    status = ExitStatus.DIVERGED
-                    bad = np.flatnonzero(FAIL)
-                    why = "non-finite state" if code == K.STATUS_DIVERGED_NONFINITE else f"tilt beyond {s0.tilt_limit_deg} deg"
-                    reason = f"{why} at t = {k * self.dt_ctrl:.3f} s (agents {[(int(b) % n) for b in bad[:8]]} of run(s) {sorted(set(int(b) // n for b in bad))})"
-                    break
+                off = 0  # steps of this chunk done (a failure returns early; the rest of its noise is kept)
+                while off < m:
+                    code, done, nrec = kernel(
+                        k, m - off, self.n_sub, self.dt, self.dt_ctrl, X, U, Z, DER, P, indptr_a, indices_a, AD, BD, REF,
+                        NOISE[off:] if noisy else NOISE, rec_every, 0, REC_X[written:], REC_U[written:], REC_GP[written:],
+                        REC_FF[written:] if rec_est else REC_FF, REC_Z[written:] if rec_est else REC_Z, rec_est, tilt_cos, FAIL,
+                        n < K.LANE_QUANTUM, FROZEN,
+                    )
+                    written += nrec
+                    k += done
+                    off += done
+                    if stream_to is not None:
+                        flush()
+                    bar.update(k)
+                    if code == K.STATUS_RUNNING:
+                        continue
+                    bad = np.flatnonzero(FAIL * (1 - FROZEN))
+                    if R == 1:
+                        status = ExitStatus.DIVERGED
+                        reason = f"{why(code)} at t = {k * self.dt_ctrl:.3f} s (agents {[(int(b) % n) for b in bad[:8]]} of run(s) {sorted(set(int(b) // n for b in bad))})"
+                        run_status[0], run_reason[0], run_t_end[0] = status, reason, k * self.dt_ctrl
+                        stop = True
+                        break
+                    for r in sorted(set(int(b) // n for b in bad)):
+                        mine = bad[bad // n == r]
+                        run_status[r] = ExitStatus.DIVERGED
+                        run_reason[r] = f"{why(int(FAIL[mine[-1]]))} at t = {k * self.dt_ctrl:.3f} s (agents {[(int(b) % n) for b in mine[:8]]})"
+                        run_t_end[r] = k * self.dt_ctrl
+                        FROZEN[r * n:(r + 1) * n] = 1
+                    if FROZEN.all():
+                        stop = True
+                        break
         except KeyboardInterrupt:
             status = ExitStatus.INTERRUPTED
             reason = f"interrupted at t = {k * self.dt_ctrl:.3f} s"
+            for r in range(R):
+                if run_status[r] == ExitStatus.COMPLETED:
+                    run_status[r], run_reason[r], run_t_end[r] = status, reason, k * self.dt_ctrl
         except BaseException:
             if stream_to is not None:
                 stream.abort()
             raise
         finally:
             bar.close()
+        if R > 1 and status != ExitStatus.INTERRUPTED:
+            div = [r for r in range(R) if run_status[r] == ExitStatus.DIVERGED]
+            if div:
+                status = ExitStatus.DIVERGED
+                reason = "; ".join(f"run {r}: {run_reason[r]}" for r in div)
+        runs = (run_status, run_reason, run_t_end) if R > 1 else None
+        if R > 1 and FROZEN.any():  # the final state sample of a frozen run is NaN too
+            X = X.copy()
+            U = U.copy()
+            X[FROZEN != 0] = np.nan
+            U[FROZEN != 0] = np.nan
         t_end = k * self.dt_ctrl
         if stream_to is not None:
             # the final state sample (its input row is the last applied input)
             if flushed == 0 or (flushed - 1) * rec_every * self.dt_ctrl != t_end:
                 nan = np.full((1, N, 4, 3), np.nan), np.full((1, N, 3, 5), np.nan)
-                stream.append(np.array([t_end]), X[None], U[None], (gp_last if gp_last is not None else np.full((N, 3), np.nan))[None],
+                gpl = gp_last.copy() if gp_last is not None else np.full((N, 3), np.nan)
+                gpl[FROZEN != 0] = np.nan
+                stream.append(np.array([t_end]), X[None], U[None], gpl[None],
                               nan[0] if rec_est else None, nan[1] if rec_est else None)
             wall = _time.perf_counter() - t_wall
-            return stream.finish(status, reason, wall)
+            return stream.finish(status, reason, wall, runs)
         wall = _time.perf_counter() - t_wall
         # final state sample (its input row is the last applied input)
         REC_X[written] = X
         REC_U[written] = U
         REC_GP[written] = REC_GP[written - 1] if written else np.nan
+        if R > 1 and FROZEN.any():
+            REC_GP[written][FROZEN != 0] = np.nan
         if rec_est:
             REC_FF[written] = np.nan
             REC_Z[written] = np.nan
@@ -400,7 +450,7 @@ class Simulator:
         ff = REC_FF[:written] if rec_est else None
         z = REC_Z[:written] if rec_est else None
         return make_result(
-            self, times, REC_X[:written], REC_U[:written], REC_GP[:written], ff, z, status, reason, wall,
+            self, times, REC_X[:written], REC_U[:written], REC_GP[:written], ff, z, status, reason, wall, runs,
         )
 
     # ---------------------------------------------------------------------------------
@@ -578,7 +628,12 @@ def simulate(scenario: Scenario, backend: str | None = None, controller: Control
 
 
 def simulate_batch(scenarios: Sequence[Scenario], progress: bool | None = False):
-    """Run independent scenarios as one compiled batch (a ``run`` dimension in the result)."""
+    """Run independent scenarios as one compiled batch (a ``run`` dimension in the result).
+
+    A run that diverges is frozen (NaN records from then on) while the others complete;
+    ``result.dataset["exit_status"]`` / ``["exit_reason"]`` / ``["t_end"]`` per run,
+    ``result.run(k).status`` for run k, and ``result.status`` is "completed" only if all are.
+    """
     return Simulator(list(scenarios), backend="numba", progress=progress).run()
 
 
