@@ -95,3 +95,18 @@ def test_unknown_preset_is_a_clear_error(capsys):
     assert main(["reproduce", "no-such-preset", "--out", "/tmp/x"]) == 2
     err = capsys.readouterr().err
     assert "no-such-preset" in err and "--list" in err and "Traceback" not in err
+
+
+def test_outputs_have_the_usual_permissions(tmp_path):
+    import os
+    import stat
+
+    out = tmp_path / "o"
+    with staged_output(out) as tmp:
+        from flatform.results import atomic_write_text
+
+        atomic_write_text(tmp / "a.txt", "x")
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o777 & ~umask
+    assert stat.S_IMODE((out / "a.txt").stat().st_mode) == 0o666 & ~umask

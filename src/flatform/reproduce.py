@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from .presets import ReproductionPreset, get_reproduction
-from .results import Result, atomic_write_text
+from .results import Result, _usual_mode, atomic_write_text
 
 __all__ = ["reproduce", "write_reproduction", "staged_output"]
 
@@ -46,6 +46,7 @@ class staged_output:
         if exc_type is not None:
             shutil.rmtree(self.tmp, ignore_errors=True)
             return False
+        _usual_mode(self.tmp, 0o777)  # mkdtemp makes it 0700
         old = None
         if self.out.exists():
             old = self.out.with_name(f".{self.out.name}.old-{os.getpid()}")

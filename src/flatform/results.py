@@ -46,6 +46,13 @@ def _version() -> str:
     return __version__
 
 
+def _usual_mode(path: str | os.PathLike, mode: int = 0o666) -> None:
+    """mkstemp/mkdtemp create 0600/0700 entries: give ``path`` ``mode`` minus the umask."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(path, mode & ~umask)
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder, then rename."""
     path = Path(path)
@@ -54,6 +61,7 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
+        _usual_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -250,6 +258,7 @@ class Result:
         os.close(fd)
         try:
             self.dataset.to_netcdf(tmp, engine="h5netcdf")
+            _usual_mode(tmp)
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
