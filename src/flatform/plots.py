@@ -86,7 +86,7 @@ def plot_formation_error(results: Sequence[tuple[str, Result]], title: str = "")
         t = ds["time"].values
         e = np.linalg.norm(ds["formation_error"].values[..., :2], axis=-1)
         for i in range(e.shape[1]):
-            ax.plot(t, e[:, i], color=_COLORS[i % len(_COLORS)], lw=1.0, ls="--" if i % 2 else "-", label=f"agent {i + 1}" if e.shape[1] <= 10 else None)
+            ax.plot(t, e[:, i], color=_COLORS[i % len(_COLORS)], lw=1.0, ls=("-", "--", "-.", ":")[i % 4], label=f"agent {i + 1}" if e.shape[1] <= 10 else None)
         ax.set_ylabel("|e_i| [m]")
         ax.set_title(f"{name} ({res.status})", fontsize=9)
         ax.grid(alpha=0.3)
@@ -94,7 +94,7 @@ def plot_formation_error(results: Sequence[tuple[str, Result]], title: str = "")
             ax.legend(fontsize=7, ncol=4, loc="upper right")
     axes[-1, 0].set_xlabel("time [s]")
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, y=1.0 + 0.06 / max(len(results), 1))
     return fig
 
 
@@ -116,7 +116,7 @@ def plot_inter_distances(results: Sequence[tuple[str, Result]], title: str = "")
         ax.legend(fontsize=7, ncol=6, loc="upper right")
     axes[-1, 0].set_xlabel("time [s]")
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, y=1.0 + 0.06 / max(len(results), 1))
     return fig
 
 
@@ -128,7 +128,7 @@ def plot_altitudes(results: Sequence[tuple[str, Result]], title: str = "") -> pl
         t = ds["time"].values
         Z = ds["states"].values[..., 2]
         for i in range(Z.shape[1]):
-            ax.plot(t, Z[:, i], color=_COLORS[i % len(_COLORS)], lw=1.0, ls="--" if i % 2 else "-", label=f"agent {i + 1}" if Z.shape[1] <= 10 else None)
+            ax.plot(t, Z[:, i], color=_COLORS[i % len(_COLORS)], lw=1.0, ls=("-", "--", "-.", ":")[i % 4], label=f"agent {i + 1}" if Z.shape[1] <= 10 else None)
         ax.plot(t, ds["desired"].values[:, 0, 2], "k--", lw=0.8, label="desired")
         ax.set_title(name, fontsize=9)
         ax.set_xlabel("time [s]")
@@ -136,7 +136,7 @@ def plot_altitudes(results: Sequence[tuple[str, Result]], title: str = "") -> pl
     axes[0, 0].set_ylabel("Z [m]")
     axes[0, 0].legend(fontsize=7)
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, y=1.0 + 0.06 / max(len(results), 1))
     return fig
 
 
@@ -156,7 +156,7 @@ def plot_tilt(results: Sequence[tuple[str, Result]], title: str = "") -> plt.Fig
         ax.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, y=1.0 + 0.06 / max(len(results), 1))
     return fig
 
 
@@ -235,7 +235,7 @@ def plot_inter_distance_errors(results: Sequence[tuple[str, Result]], title: str
             ax.text(0.5, 0.5, "no edges: every agent is a leader", ha="center", transform=ax.transAxes)
     axes[-1, 0].set_xlabel("time [s]")
     if title:
-        fig.suptitle(title)
+        fig.suptitle(title, y=1.0 + 0.06 / max(len(results), 1))
     return fig
 
 
