@@ -8,6 +8,7 @@ import math
 import mpmath
 import numba
 import numpy as np
+from helpers import numpy_rk4
 import pytest
 
 from flatform import Scenario, simulate, simulate_batch
@@ -111,13 +112,7 @@ def test_latency_path_integrator_matches_numpy():
     u = np.array([4.3, 1e-3, -2e-3, 5e-4])
     xs = K.rk4_hold_scalar_py(x, u, P.mass, *P.inertia, P.gravity, 1e-3, 20)
     xb = K.rk4_hold_py(x, u, P.mass, *P.inertia, P.gravity, 1e-3, 20)
-    xn = x.copy()
-    for _ in range(20):
-        k1 = quadrotor_dynamics(0, xn, u, P)
-        k2 = quadrotor_dynamics(0, xn + 5e-4 * k1, u, P)
-        k3 = quadrotor_dynamics(0, xn + 5e-4 * k2, u, P)
-        k4 = quadrotor_dynamics(0, xn + 1e-3 * k3, u, P)
-        xn = xn + 1e-3 / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xn = numpy_rk4(x, u, P, 1e-3, 20)
     assert np.allclose(xs, xn, rtol=1e-12, atol=1e-12)
     assert np.allclose(xb, xs, rtol=1e-12, atol=1e-12)  # the two paths differ by ulps only
 

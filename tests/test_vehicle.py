@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from helpers import numpy_rk4
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
@@ -143,13 +144,7 @@ def test_compiled_rhs_and_rk4_match_numpy():
         assert np.allclose(a, b, rtol=1e-13, atol=1e-13)
     x = rng.normal(size=12) * 0.3
     xs = K.rk4_hold_py(x, u, P.mass, *P.inertia, P.gravity, 1e-3, 20)
-    xn = x.copy()
-    for _ in range(20):
-        k1 = quadrotor_dynamics(0, xn, u, P)
-        k2 = quadrotor_dynamics(0, xn + 5e-4 * k1, u, P)
-        k3 = quadrotor_dynamics(0, xn + 5e-4 * k2, u, P)
-        k4 = quadrotor_dynamics(0, xn + 1e-3 * k3, u, P)
-        xn = xn + 1e-3 / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xn = numpy_rk4(x, u, P, 1e-3, 20)
     assert np.allclose(xs, xn, rtol=1e-12, atol=1e-12)
 
 

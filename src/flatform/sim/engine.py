@@ -27,7 +27,7 @@ from ..control.flatness import FlatnessController
 from ..errors import ParameterError, ScenarioError
 from ..formation import guidance as guidance_fn
 from ..scenario import BuiltScenario, Scenario
-from ..vehicle import QuadrotorParams, quadrotor_dynamics, rotation_matrix
+from ..vehicle import QuadrotorParams, body_rates, quadrotor_dynamics, rotation_matrix
 from . import _kernels as K
 
 __all__ = ["ExitStatus", "Simulator", "simulate", "simulate_batch", "observer_gain", "true_position_derivatives"]
@@ -148,8 +148,6 @@ def true_position_derivatives(x: np.ndarray, u: np.ndarray, params: Sequence[Qua
     g = np.array([p.gravity for p in params])
     J = np.array([p.inertia for p in params])
     R = rotation_matrix(x[:, 6:9])
-    from ..vehicle import body_rates
-
     om = body_rates(x)
     omd = (u[:, 1:4] - np.cross(om, om * J)) / J
     e3 = np.array([0.0, 0.0, 1.0])
@@ -495,6 +493,8 @@ class Simulator:
         noisy = bool(np.any(std > 0))
         rec_every = sc.sim.record_every
         tilt_cos = math.cos(math.radians(sc.sim.tilt_limit_deg))
+        # one vehicle for all: batched dynamics; otherwise agent by agent (decided once, not per step)
+        rk4_params = params[0] if all(p == params[0] for p in params) else params
         recs: dict[str, list[np.ndarray]] = {"x": [], "u": [], "gp": [], "ff": [], "z": []}
         times: list[float] = []
         status, reason = ExitStatus.COMPLETED, ""
@@ -547,7 +547,7 @@ class Simulator:
                     recs["ff"].append(ff.copy())
                     recs["z"].append(zrec.copy())
                 for _ in range(self.n_sub):
-                    x = _rk4(x, u, params[0] if len(set(params)) == 1 else params, self.dt)
+                    x = _rk4(x, u, rk4_params, self.dt)
                 if not np.all(np.isfinite(x)):
                     status, reason = ExitStatus.DIVERGED, f"non-finite state at t = {(k + 1) * self.dt_ctrl:.3f} s"
                     break
