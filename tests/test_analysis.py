@@ -557,3 +557,36 @@ def test_stability_warnings_never_raises():
 def test_simulator_warns_when_analysis_predicts_instability():
     with pytest.warns(flatform.UnstableConfigurationWarning, match="UNSTABLE"):
         flatform.simulate(_hover(**{"sim.duration": 0.1}))
+
+
+def test_decoupled_linear_model_run_matches_prediction_and_nonlinear_run():
+    """Run the sampled-data linear model of the team (x(k+1) = A_d x(k)) and the full nonlinear
+    simulator from small errors: both grow at the predicted rate of the slowest mode."""
+    from flatform.analysis import linear_network
+
+    sc = _hover(**{"sim.duration": 45.0})
+    x = analyze(sc, bounds=False)["network"]["per_axis"]["x"]
+    lin = linear_network(sc, discrete=True, axis="x")
+    A, C = np.asarray(lin["A"]), np.asarray(lin["C"])
+    rng = np.random.default_rng(0)
+    z = rng.normal(size=A.shape[0]) * 1e-3
+    T = lin["dt"]
+    n = int(45.0 / T)
+    err = np.empty(n)
+    for k in range(n):
+        err[k] = np.linalg.norm(C @ z)
+        z = A @ z
+    t = np.arange(n) * T
+    # envelope growth of the linear run: fit log of the running maximum over 2-s windows
+    w = int(2.0 / T)
+    env = np.array([err[k:k + w].max() for k in range(0, n - w, w)])
+    tw = np.array([t[k] for k in range(0, n - w, w)])
+    m = tw >= 15.0
+    lin_rate = float(np.polyfit(tw[m], np.log(env[m]), 1)[0])
+    assert lin_rate == pytest.approx(x["discrete_rate_per_s"], rel=0.05)
+    res = flatform.simulate(sc, warn=False)
+    e_nl = np.linalg.norm(res.dataset["formation_error"].values[:, :, 0], axis=1)
+    tn = res.time
+    envn = np.array([e_nl[(tn >= a) & (tn < a + 2.0)].max() for a in tw[m]])
+    nl_rate = float(np.polyfit(tw[m], np.log(envn), 1)[0])
+    assert nl_rate == pytest.approx(lin_rate, rel=0.15)
