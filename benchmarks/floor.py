@@ -17,9 +17,10 @@ cos poly + fdlibm tail 18, quadrant 4)            + 10 cmp/select (x 12 = 120 cm
 RK4 stage states 3 x 12 x 2, update 12 x 7        156 flop  x 1 = 156
 **physics total**                                           **1,044 flop**, 24 div, 120 cmp/sel
 control: guidance (ring) 30, observer (20)        ~550 flop x 1/20 = ~28 flop
-3 x 65, flat terms (A2/14) ~180, laws ~60,        + 13 libm  x 1/20 = 0.65 libm calls
+3 x 65, flat terms (A2/14) ~180, laws ~60,        + 7 libm   x 1/20 = 0.35 libm calls
 torque map (12) ~50, limits 8                       calls
-**agent-step total**                                        **~1,070 flop + 0.65 libm calls**
+(3 sin/cos pairs shared by the laws, 1 fmod)
+**agent-step total**                                        **~1,070 flop + 0.35 libm calls**
 ==============================================  =========  =====================================
 
 Physics is 97 % of the arithmetic. With the RK4 stages vectorized 4 wide (AVX2, what LLVM
@@ -32,7 +33,7 @@ period, no copy to an agent-major array), a ring graph is indexed arithmetically
 gains are scalars (no parameter table), nothing is recorded, no divergence checks, one
 thread. It reuses the engine's own physics building blocks (``_rk4_block``, ``_sincos``)
 so the arithmetic is identical by construction, and the engine's control-law pieces
-(``flat_terms_jit``, ``_torque_map``).
+(``flat_terms_sc_jit``, ``_torque_map``).
 
 Run alone: ``python benchmarks/floor.py [N]``.
 """
@@ -46,7 +47,7 @@ import time
 import numba as nb
 import numpy as np
 
-from flatform.flatness import flat_terms_jit
+from flatform.flatness import flat_terms_sc_jit
 from flatform.sim import _kernels as K
 
 HAND_COUNT = {
@@ -57,7 +58,7 @@ HAND_COUNT = {
     "rk4_combination_flop": 156,
     "physics_flop_per_agent_step": 4 * (3 * 48 + 78) + 156,
     "control_flop_per_control_step": 550,
-    "control_libm_calls_per_control_step": 13,
+    "control_libm_calls_per_control_step": 7,
     "agent_step_flop": 4 * (3 * 48 + 78) + 156 + 550 // 20,
 }
 assert HAND_COUNT["physics_flop_per_agent_step"] == 1044
@@ -115,10 +116,13 @@ def _control_min(BLK, ZS, OFF, AD, BD, k, dt_ctrl, n, g, m, ixx, iyy, izz, kx, k
         vz = ff[1, 2] - kz2 * ezd - kz1 * ez
         z3 = ff[2, 2] - kz2 * (vz - ff[1, 2]) - kz1 * ezd
         z4 = ff[3, 2] - kz2 * (z3 - ff[2, 2]) - kz1 * (vz - ff[1, 2])
-        u[0] = m * (vz + g) / (math.cos(xs[7]) * math.cos(xs[6]))
+        sf, cf = math.sin(xs[6]), math.cos(xs[6])
+        st, ct = math.sin(xs[7]), math.cos(xs[7])
+        sp, cp = math.sin(xs[8]), math.cos(xs[8])
+        u[0] = m * (vz + g) / (ct * cf)
         wrap = (xs[8] + math.pi) % (2.0 * math.pi) - math.pi
         t2 = -kpsi2 * xs[11] - kpsi1 * wrap
-        ax, ay, jx, jy, A11, A12, A21, A22, zx, zy = flat_terms_jit(xs[6], xs[7], xs[8], xs[9], xs[10], xs[11], t2, vz + g, z3, z4)
+        ax, ay, jx, jy, A11, A12, A21, A22, zx, zy = flat_terms_sc_jit(sf, cf, st, ct, sp, cp, xs[9], xs[10], xs[11], t2, vz + g, z3, z4)
         v1 = ff[3, 0] - kx[3] * (jx - ff[2, 0]) - kx[2] * (ax - ff[1, 0]) - kx[1] * (xs[3] - ff[0, 0]) - kx[0] * (xs[0] - gp[0])
         v2 = ff[3, 1] - kx[3] * (jy - ff[2, 1]) - kx[2] * (ay - ff[1, 1]) - kx[1] * (xs[4] - ff[0, 1]) - kx[0] * (xs[1] - gp[1])
         r1 = v1 - zx
@@ -126,7 +130,7 @@ def _control_min(BLK, ZS, OFF, AD, BD, k, dt_ctrl, n, g, m, ixx, iyy, izz, kx, k
         det = A11 * A22 - A12 * A21
         t0 = (A22 * r1 - A12 * r2) / det
         t1 = (-A21 * r1 + A11 * r2) / det
-        K._torque_map(xs, t0, t1, t2, ixx, iyy, izz, u)
+        K._torque_map(xs, sf, cf, st, ct, t0, t1, t2, ixx, iyy, izz, u)
         B[_UO + l] = min(max(u[0], 0.0), fmax)
         for a in range(3):
             B[_UO + (1 + a) * W + l] = min(max(u[1 + a], -tq), tq)

@@ -22,6 +22,8 @@ from flatform.flatness import (
     euler_rate_matrix,
     flat_terms,
     flat_terms_jit,
+    flat_terms_sc,
+    flat_terms_sc_jit,
     flat_to_state,
     small_angle_acceleration,
     thrust_from_acceleration,
@@ -458,3 +460,26 @@ def test_flat_terms_jit_matches_numpy():
     assert sca.shape == vec.shape == (10, 40)
     for name, a, b in zip(OUT, sca, vec):
         _close(a, b, 1e-14, name)
+
+
+def test_sincos_form_matches_flat_terms_and_the_raw_expressions(tool):
+    """flat_terms_sc (sin/cos arguments, what the compiled controller calls) vs flat_terms
+    and vs lambdify of the tool's raw (tan) expressions, tilts up to 1.2 rad."""
+    rng = np.random.default_rng(11)
+    args = _random_args(rng, 60)
+    phi, theta, psi, *rest = args
+    sc_args = (np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta), np.sin(psi), np.cos(psi), *rest)
+    got = flat_terms_sc(*sc_args)
+    ref = flat_terms(*args)
+    exprs = tool.derive_expressions()
+    S = tool.symbols()
+    for name, g, r in zip(OUT, got, ref):
+        _close(g, r, 1e-12, name)
+        f = sp.lambdify([S[n] for n in tool.ARG_NAMES], exprs[name], modules="numpy")
+        _close(g, f(*args), 1e-12, name)
+    jit = np.array([flat_terms_sc_jit(*(float(a[i]) for a in sc_args)) for i in range(60)]).T
+    for name, a, b in zip(OUT, jit, got):
+        _close(a, b, 1e-14, name)
+    src = (REPO / "src" / "flatform" / "_generated" / "flatness_terms.py").read_text()
+    body = src.split("def flat_terms_sc", 1)[1]
+    assert "np.sin(" not in body and "np.cos(" not in body and "np.tan(" not in body

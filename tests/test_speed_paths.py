@@ -204,5 +204,12 @@ def test_streaming_keeps_the_data_up_to_a_divergence(tmp_path, monkeypatch):
 
 def test_memory_guard_names_the_fixes(monkeypatch):
     monkeypatch.setattr(engine, "RECORD_MEMORY_FRACTION", 1e-12)
+    monkeypatch.setattr(engine, "RECORD_MEMORY_CHECK_BYTES", 0)
     with pytest.raises(ParameterError, match="record_every.*stream_to"):
         Simulator(_team(4)).run()
+
+
+def test_memory_guard_skips_small_record_sets(monkeypatch):
+    """Records below RECORD_MEMORY_CHECK_BYTES are allocated without reading /proc/meminfo."""
+    monkeypatch.setattr(engine, "RECORD_MEMORY_FRACTION", 1e-12)
+    assert Simulator(_team(4)).run().status == "completed"

@@ -40,6 +40,8 @@ OUTPUT = REPO_ROOT / "src" / "flatform" / "_generated" / "flatness_terms.py"
 ARG_NAMES = ("phi", "theta", "psi", "phid", "thetad", "psid", "psidd", "W", "W1", "W2")
 #: output names of the generated function, in order
 OUT_NAMES = ("ax", "ay", "jx", "jy", "A11", "A12", "A21", "A22", "zx", "zy")
+#: arguments of the sine/cosine form (the compiled controller has them from its sensors)
+SC_ARG_NAMES = ("sphi", "cphi", "stheta", "ctheta", "spsi", "cpsi", "phid", "thetad", "psid", "psidd", "W", "W1", "W2")
 
 
 def symbols() -> dict[str, sp.Symbol]:
@@ -204,7 +206,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["flat_terms"]
+__all__ = ["flat_terms", "flat_terms_sc"]
 
 
 '''
@@ -242,20 +244,57 @@ DOCSTRING = '''\
 '''
 
 
+def sincos_form(exprs: dict[str, sp.Expr]) -> dict[str, sp.Expr]:
+    """The outputs with tan written as sin/cos and every sin/cos of an angle as a symbol
+    (:data:`SC_ARG_NAMES`): no trigonometric call left, for callers that have them."""
+    S = symbols()
+    T = {name: sp.Symbol(name, real=True) for name in SC_ARG_NAMES}
+    repl = {}
+    for ang in ("phi", "theta", "psi"):
+        repl[sp.tan(S[ang])] = T["s" + ang] / T["c" + ang]
+        repl[sp.sin(S[ang])] = T["s" + ang]
+        repl[sp.cos(S[ang])] = T["c" + ang]
+    out = {}
+    for name, e in exprs.items():
+        e2 = e.xreplace({sp.tan(S[a]): sp.sin(S[a]) / sp.cos(S[a]) for a in ("phi", "theta", "psi")}).xreplace(repl)
+        if e2.has(sp.sin, sp.cos, sp.tan, S["phi"], S["theta"], S["psi"]):
+            raise RuntimeError(f"{name}: an angle is left after the sin/cos substitution")
+        out[name] = e2
+    return out
+
+
+def _function_source(name: str, args: tuple[str, ...], doc: str, outs: list[sp.Expr]) -> list[str]:
+    subexprs, reduced = sp.cse(outs, symbols=sp.numbered_symbols("x"), optimizations="basic", order="canonical")
+    printer = _NpPrinter({"fully_qualified_modules": True, "inline": True, "allow_unknown_functions": False})
+    lines = [f"def {name}({', '.join(args)}):\n", doc]
+    for sym, e in subexprs:
+        lines.append(f"    {sym} = {printer.doprint(e)}\n")
+    for oname, e in zip(OUT_NAMES, reduced):
+        lines.append(f"    {oname} = {printer.doprint(e)}\n")
+    lines.append(f"    return ({', '.join(OUT_NAMES)})\n")
+    return lines
+
+
+SC_DOCSTRING = '''\
+    """:func:`flat_terms` from the sines and cosines of the angles (no trigonometric call).
+
+    ``sphi, cphi, stheta, ctheta, spsi, cpsi`` are sin and cos of phi, theta, psi; the
+    other arguments and the outputs are those of :func:`flat_terms` (tan written as sin/cos
+    before the common-subexpression pass). The compiled controller computes the three
+    sin/cos pairs once per control step and shares them with the thrust and torque maps.
+    """
+'''
+
+
 def generate_source() -> str:
     """Return the full text of ``src/flatform/_generated/flatness_terms.py``."""
     S = symbols()
     exprs = derive_expressions()
     outs = [exprs[name] for name in OUT_NAMES]
-    subexprs, reduced = sp.cse(outs, symbols=sp.numbered_symbols("x"), optimizations="basic", order="canonical")
-    printer = _NpPrinter({"fully_qualified_modules": True, "inline": True, "allow_unknown_functions": False})
-
-    lines = [HEADER, f"def flat_terms({', '.join(ARG_NAMES)}):\n", DOCSTRING]
-    for sym, e in subexprs:
-        lines.append(f"    {sym} = {printer.doprint(e)}\n")
-    for name, e in zip(OUT_NAMES, reduced):
-        lines.append(f"    {name} = {printer.doprint(e)}\n")
-    lines.append(f"    return ({', '.join(OUT_NAMES)})\n")
+    sc = sincos_form(exprs)
+    lines = [HEADER]
+    lines += _function_source("flat_terms", ARG_NAMES, DOCSTRING, outs)
+    lines += ["\n\n"] + _function_source("flat_terms_sc", SC_ARG_NAMES, SC_DOCSTRING, [sc[name] for name in OUT_NAMES])
     src = "".join(lines)
     free = set().union(*(e.free_symbols for e in outs))
     missing = [name for name in ARG_NAMES if S[name] not in free]

@@ -2,7 +2,8 @@
 
 The flat output is F = [X, Y, Z, psi] (Proposition 3). This module provides
 
-* :func:`flat_terms` / :func:`flat_terms_jit`: the generated, branch-free horizontal
+* :func:`flat_terms` / :func:`flat_terms_jit` (and the sin/cos form :func:`flat_terms_sc`,
+  :func:`flat_terms_sc_jit`): the generated, branch-free horizontal
   acceleration, jerk, decoupling matrix A and drift zeta of eq. (14) (see
   ``tools/derive_flatness.py``);
 * :func:`attitude_from_acceleration` (eq. A3, with atan2), :func:`thrust_from_acceleration`
@@ -19,7 +20,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from flatform._generated.flatness_terms import flat_terms
+from flatform._generated.flatness_terms import flat_terms, flat_terms_sc
 from flatform.errors import ParameterError, SingularityError
 
 __all__ = [
@@ -27,6 +28,8 @@ __all__ = [
     "euler_rate_matrix",
     "flat_terms",
     "flat_terms_jit",
+    "flat_terms_sc",
+    "flat_terms_sc_jit",
     "flat_to_state",
     "small_angle_acceleration",
     "thrust_from_acceleration",
@@ -34,6 +37,9 @@ __all__ = [
 
 #: numba-compiled :func:`flat_terms`, for float scalars inside compiled kernels.
 flat_terms_jit = numba.njit(cache=True, fastmath=False)(flat_terms)
+#: numba-compiled :func:`flat_terms_sc` (the same terms from sin/cos of the angles): the
+#: compiled controller's form, which shares one sin/cos per angle with eqs. (10) and (12).
+flat_terms_sc_jit = numba.njit(cache=True, fastmath=False)(flat_terms_sc)
 
 _HALF_PI = 0.5 * np.pi
 

@@ -189,7 +189,13 @@ class _Base:
         ndarray, shape (*t.shape, order + 1, 4)
             ``[..., k, :]`` is the k-th derivative of [X, Y, Z, psi] (m/s^k, rad/s^k).
         """
-        tt = _as_times(t)
+        if type(t) is np.ndarray and t.dtype == np.float64 and type(order) is int and order >= 0:
+            tt = t.view()  # fast path: no copy, a read-only view; still checked for finite values
+            tt.flags.writeable = False
+            if not np.isfinite(tt).all():
+                tt = _as_times(t)  # raises naming the bad value
+        else:
+            tt = _as_times(t)
         k = _check_order(order)
         out = self._evaluate(tt.reshape(-1), k)
         return np.ascontiguousarray(out.reshape(tt.shape + (k + 1, 4)), dtype=np.float64)
@@ -206,14 +212,14 @@ def _sin_cos_derivatives(theta: np.ndarray, w: float, order: int) -> tuple[np.nd
     (sin, cos, -sin, -cos) so that order 0 is exactly ``np.sin(theta)``.
     """
     s, c = np.sin(theta), np.cos(theta)
-    sin_cycle = (s, c, -s, -c)
-    cos_cycle = (c, -s, -c, s)
-    ds = np.empty((order + 1,) + theta.shape)
-    dc = np.empty((order + 1,) + theta.shape)
-    for k in range(order + 1):
-        wk = w**k
-        ds[k] = wk * sin_cycle[k % 4] if k else s
-        dc[k] = wk * cos_cycle[k % 4] if k else c
+    base = np.empty((4,) + theta.shape)  # the 4-cycle (sin, cos, -sin, -cos)
+    base[0], base[1] = s, c
+    np.negative(s, out=base[2])
+    np.negative(c, out=base[3])
+    k = np.arange(order + 1)
+    wk = np.array([w**j for j in range(order + 1)]).reshape((-1,) + (1,) * theta.ndim)
+    ds = base[k % 4] * wk  # w^0 * s is exactly s
+    dc = base[(k + 1) % 4] * wk
     return ds, dc
 
 

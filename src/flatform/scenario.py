@@ -231,7 +231,10 @@ class VehicleModel(_Model):
 
     def build(self) -> QuadrotorParams:
         if self.preset != "custom":
-            base = QuadrotorParams.preset(self.preset).to_dict()
+            preset = QuadrotorParams.preset(self.preset)
+            if not self.unlimited and all(getattr(self, f) is None for f in _VEHICLE_FIELDS):
+                return preset  # frozen, with read-only arrays: safe to share
+            base = preset.to_dict()
         else:
             base = {"name": "custom"}
         for f in _VEHICLE_FIELDS:
@@ -509,6 +512,8 @@ class GainsModel(_Model):
             base = FlatnessGains.from_bandwidth(self.bandwidth, self.bandwidth_z, self.bandwidth_psi)  # type: ignore[arg-type]
         else:
             base = FlatnessGains.paper()
+        if self.preset != "explicit" and self.kx is None and self.ky is None and self.kz is None and self.kpsi is None:
+            return base
         d = base.to_dict()
         for k in ("kx", "ky", "kz", "kpsi"):
             v = getattr(self, k)
@@ -926,6 +931,8 @@ class BuiltScenario:
     vehicles: tuple[QuadrotorParams, ...]
     x0: np.ndarray  # (n, 12)
     n_agents: int
+    gains: FlatnessGains | None = None  # controller.gains, built
+    cascaded: CascadedGains | None = None  # controller.cascaded, built
 
 
 def _formation_offsets(f: FormationModel, n: int) -> np.ndarray:
@@ -1043,21 +1050,23 @@ def build_scenario(sc: Scenario) -> BuiltScenario:
         with ctx.at("team.vehicle", _VEHICLE_FIELDS):
             vehicles = (sc.team.vehicle.build(),) * n
     with ctx.at("controller.gains", ("kx", "ky", "kz", "kpsi", "bandwidth")):
-        sc.controller.gains.build()
+        gains = sc.controller.gains.build()
     with ctx.at("controller.cascaded", tuple(CascadedModel.model_fields)):
-        sc.controller.cascaded.build()
+        cascaded = sc.controller.cascaded.build()
     with ctx.at("team.initial", tuple(InitialModel.model_fields)):
-        x0 = _initial_states(sc, ref, offsets, n)
-    return BuiltScenario(sc, topo, offsets, ref, vehicles, x0, n)
+        x0 = _initial_states(sc, ref, offsets, n, r0[0, 0, :3])
+    return BuiltScenario(sc, topo, offsets, ref, vehicles, x0, n, gains, cascaded)
 
 
-def _initial_states(sc: Scenario, ref: Reference, offsets: np.ndarray, n: int) -> np.ndarray:
+def _initial_states(sc: Scenario, ref: Reference, offsets: np.ndarray, n: int, r0: np.ndarray | None = None) -> np.ndarray:
+    """Initial states (n, 12); r0 (3,): the reference position at t = 0 if already known."""
     ini = sc.team.initial
     x0 = np.zeros((n, 12))
     if ini.mode == "explicit":
         x0[:, :3] = np.asarray(ini.positions, dtype=float)
     else:
-        r0 = ref.evaluate(np.array(0.0), order=0)[0, :3]
+        if r0 is None:
+            r0 = ref.evaluate(np.array(0.0), order=0)[0, :3]
         x0[:, :3] = r0 + offsets
     if ini.position_error is not None:
         x0[:, :3] += np.asarray(ini.position_error, dtype=float)

@@ -29,6 +29,7 @@ state-space form (8), which has sign typos (NOTES item 4):
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any
 
@@ -170,6 +171,10 @@ class QuadrotorParams:
             0.043 m, k_eta = 2.3e-8 N/(rad/s)^2, rotor speed <= 2500 rad/s, so 4 x 0.14375
             = 0.575 N of thrust; k_m = 7.8e-10 N m/(rad/s)^2), for cross-checks.
         """
+        return _preset(cls, name)
+
+    @classmethod
+    def _preset(cls, name: str) -> "QuadrotorParams":
         key = name.lower().replace("_", "").replace("-", "").replace(".", "")
         if key in ("ardrone2", "ardrone20", "ardrone"):
             m, g, arm = 0.42, 9.81, 0.1785
@@ -241,6 +246,13 @@ class QuadrotorParams:
 # ---------------------------------------------------------------------------------------
 # Kinematics
 # ---------------------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=64)
+def _preset(cls: type, name: str) -> QuadrotorParams:
+    """Presets are frozen with read-only arrays, so one instance per name is shared."""
+    return cls._preset(name)
+
+
 def rotation_matrix(angles: np.ndarray) -> np.ndarray:
     """R_wb = Rz(psi) Ry(theta) Rx(phi), body to world (section 3.1).
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["flat_terms"]
+__all__ = ["flat_terms", "flat_terms_sc"]
 
 
 def flat_terms(phi, theta, psi, phid, thetad, psid, psidd, W, W1, W2):
@@ -100,4 +100,71 @@ def flat_terms(phi, theta, psi, phid, thetad, psid, psidd, W, W1, W2):
     A22 = W*(x26 - x29)
     zx = W*(-psidd*x10 + psidd*x11 + x16*x40 - x2*x35 + x2*x39 - x27*x36 + x3*x42 + x30*x36 + x31*x36 - x35*x8 + x37*x8 + x43*x8) + W2*x9 + x25*x34
     zy = W*(psidd*x2 + psidd*x8 - x0*x42 - x10*x35 + x10*x39 + x11*x35 - x11*x37 - x11*x43 + x15*x36 + x20*x36 + x24*x36 - x28*x40) + W2*x12 + x32*x34
+    return (ax, ay, jx, jy, A11, A12, A21, A22, zx, zy)
+
+
+def flat_terms_sc(sphi, cphi, stheta, ctheta, spsi, cpsi, phid, thetad, psid, psidd, W, W1, W2):
+    """:func:`flat_terms` from the sines and cosines of the angles (no trigonometric call).
+
+    ``sphi, cphi, stheta, ctheta, spsi, cpsi`` are sin and cos of phi, theta, psi; the
+    other arguments and the outputs are those of :func:`flat_terms` (tan written as sin/cos
+    before the common-subexpression pass). The compiled controller computes the three
+    sin/cos pairs once per control step and shares them with the thrust and torque maps.
+    """
+    x0 = cpsi*stheta
+    x1 = sphi/cphi
+    x2 = spsi*x1
+    x3 = x0 + x2
+    x4 = 1/ctheta
+    x5 = W*x4
+    x6 = spsi*stheta
+    x7 = cpsi*x1
+    x8 = x6 - x7
+    x9 = W1*x4
+    x10 = psid*x4
+    x11 = 1/ctheta**2
+    x12 = x1*x11
+    x13 = x12*x6
+    x14 = thetad*x13
+    x15 = stheta**2
+    x16 = x11*x15 + 1
+    x17 = cpsi*x16
+    x18 = thetad*x17
+    x19 = 1 + sphi**2/cphi**2
+    x20 = spsi*x19
+    x21 = phid*x4
+    x22 = x20*x21
+    x23 = -x10*x6 + x10*x7 + x14 + x18 + x22
+    x24 = spsi*x16
+    x25 = thetad*x24
+    x26 = x0*x12
+    x27 = thetad*x26
+    x28 = cpsi*x19
+    x29 = x21*x28
+    x30 = x0*x10 + x10*x2 + x25 - x27 - x29
+    x31 = W2*x4
+    x32 = 2*W1
+    x33 = x4*x6
+    x34 = psid**2
+    x35 = x0*x4
+    x36 = x4*x7
+    x37 = thetad**2
+    x38 = x2*x4
+    x39 = 2*psid
+    x40 = 2*x37
+    x41 = x15*x40/ctheta**3
+    x42 = 2*x19
+    x43 = phid*thetad*x11*x42
+    x44 = x16*x40
+    x45 = phid**2*x42
+    ax = x3*x5
+    ay = x5*x8
+    jx = W*x23 + x3*x9
+    jy = W*x30 + x8*x9
+    A11 = x20*x5
+    A12 = W*(x13 + x17)
+    A21 = -x28*x5
+    A22 = W*(x24 - x26)
+    zx = W*(-psidd*x33 + psidd*x36 + x2*x41 - x25*x39 + x27*x39 + x29*x39 - x34*x35 - x34*x38 + x35*x44 + x37*x38 + x38*x45 + x43*x6) + x23*x32 + x3*x31
+    zy = W*(psidd*x35 + psidd*x38 - x0*x43 + x14*x39 + x18*x39 + x22*x39 - x33*x34 + x33*x44 + x34*x36 - x36*x37 - x36*x45 - x41*x7) + x30*x32 + x31*x8
     return (ax, ay, jx, jy, A11, A12, A21, A22, zx, zy)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import cmath
 import dataclasses
+import functools
 import math
 from typing import Any, NamedTuple, Protocol, runtime_checkable
 
@@ -64,6 +66,8 @@ class Controller(Protocol):
 
 
 def _as_gain_tuple(name: str, values: Any, n: int) -> tuple[float, ...]:
+    if type(values) is tuple and len(values) == n and all(type(v) is float and math.isfinite(v) for v in values):
+        return values  # the common case (already validated floats), without numpy's overhead
     arr = np.asarray(values, dtype=float).reshape(-1)
     if arr.shape != (n,):
         raise ParameterError(f"{name} = {values!r} must have {n} entries (k1..k{n})")
@@ -95,16 +99,20 @@ def gains_from_poles(poles: Any) -> tuple[float, ...]:
     poles : array_like, shape (n,)
         Desired closed-loop poles (rad/s), closed under conjugation, real part < 0.
     """
-    p = np.asarray(poles, dtype=complex).reshape(-1)
-    if p.size == 0:
+    p = [complex(v) for v in np.asarray(poles, dtype=complex).reshape(-1)]
+    if not p:
         raise ParameterError("poles is empty; give one pole per integrator of the chain")
     for k, v in enumerate(p):
-        if not np.isfinite(v) or v.real >= 0:
+        if not cmath.isfinite(v) or v.real >= 0:
             raise ParameterError(f"poles[{k}] = {v} must be finite with negative real part")
-    c = np.poly(p)
-    if np.max(np.abs(c.imag)) > 1e-9 * max(1.0, np.max(np.abs(c.real))):
+    # prod(s - p_i), highest power first (numpy.poly's convention), in plain Python: for
+    # the 2-5 poles of a chain this is ~20x cheaper than numpy.poly (tested equal to it)
+    c = [1.0 + 0.0j]
+    for z in p:
+        c = [a - z * b for a, b in zip(c + [0.0], [0.0] + c)]
+    if max(abs(v.imag) for v in c) > 1e-9 * max(1.0, max(abs(v.real) for v in c)):
         raise ParameterError(f"poles = {poles!r} are not closed under complex conjugation")
-    return tuple(float(v) for v in c.real[1:][::-1])
+    return tuple(v.real for v in c[1:][::-1])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,8 +162,15 @@ class FlatnessGains:
     def from_bandwidth(cls, omega_xy: float, omega_z: float | None = None, omega_psi: float | None = None) -> "FlatnessGains":
         """All poles of each chain at -omega (repeated, critically damped).
 
-        omega_z and omega_psi default to 2 omega_xy.
+        omega_z and omega_psi default to 2 omega_xy. Memoized (the result is frozen).
         """
+        try:
+            return _gains_from_bandwidth(cls, omega_xy, omega_z, omega_psi)
+        except TypeError:  # an unhashable argument: compute without the cache
+            return cls._from_bandwidth(omega_xy, omega_z, omega_psi)
+
+    @classmethod
+    def _from_bandwidth(cls, omega_xy: float, omega_z: float | None, omega_psi: float | None) -> "FlatnessGains":
         for name, w in (("omega_xy", omega_xy), ("omega_z", omega_z), ("omega_psi", omega_psi)):
             if w is not None and (not math.isfinite(w) or w <= 0):
                 raise ParameterError(f"{name} = {w!r} must be a finite bandwidth > 0 (rad/s)")
@@ -190,6 +205,11 @@ class FlatnessGains:
 
     def to_dict(self) -> dict[str, list[float]]:
         return {k: list(getattr(self, k)) for k in ("kx", "ky", "kz", "kpsi")}
+
+
+@functools.lru_cache(maxsize=1024)
+def _gains_from_bandwidth(cls: type, omega_xy: Any, omega_z: Any, omega_psi: Any) -> FlatnessGains:
+    return cls._from_bandwidth(omega_xy, omega_z, omega_psi)
 
 
 @dataclasses.dataclass(frozen=True)

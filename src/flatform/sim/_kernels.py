@@ -46,7 +46,7 @@ import types
 import numba as nb
 import numpy as np
 
-from ..flatness import flat_terms_jit
+from ..flatness import flat_terms_sc_jit
 
 # ---- per-agent parameter columns (P[i, col]) ------------------------------------------
 P_M, P_IXX, P_IYY, P_IZZ, P_G, P_FMAX, P_FMIN, P_TQX, P_TQY, P_TQZ = range(10)
@@ -255,64 +255,80 @@ def _rk4_block(B, dt, nsub, nl):
 
 
 # ---- latency path: one agent at a time with libm (teams of fewer than LANE_QUANTUM) ----
+# One agent's RK4 stages are a dependency chain (angles -> sin/cos -> angular accelerations
+# -> next stage's angles), so this path is written for latency: the state and the slopes
+# are 12-tuples (LLVM keeps them in registers; with arrays every stage went through memory
+# and its aliasing barriers), and the divisions by m, Ixx, Iyy, Izz and cos(theta) are
+# multiplications by reciprocals computed off the chain. That rounds differently from the
+# block path by an ulp or so (tested within 1e-12); the path is chosen per run, so a run
+# keeps the same bits alone or in a batch.
 @nb.njit(inline="always", **_OPTS)
-def _rhs_scalar(x, u, m, ixx, iyy, izz, g, out):
-    """Eq. (3): x_dot for one agent, libm sin/cos. x (12,), u (4,), out (12,)."""
-    sf, cf = math.sin(x[6]), math.cos(x[6])
-    st, ct = math.sin(x[7]), math.cos(x[7])
-    sp, cp = math.sin(x[8]), math.cos(x[8])
-    fd, td, pd = x[9], x[10], x[11]
-    f = u[0] / m
-    out[0] = x[3]
-    out[1] = x[4]
-    out[2] = x[5]
-    out[3] = (sp * sf + cp * cf * st) * f  # R e3 F / m  (eq. 5)
-    out[4] = (cf * sp * st - cp * sf) * f
-    out[5] = (ct * cf * u[0] - m * g) / m  # exact zero at hover
-    out[6] = fd
-    out[7] = td
-    out[8] = pd
+def _rhs_scalar(s, u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g):
+    """Eq. (3): x_dot for one agent, libm sin/cos; s and the result are 12-tuples.
+
+    im, iixx, iiyy, iizz: 1/m, 1/Ixx, 1/Iyy, 1/Izz."""
+    fi, th, ps, fd, td, pd = s[6], s[7], s[8], s[9], s[10], s[11]
+    sf, cf = math.sin(fi), math.cos(fi)
+    st, ct = math.sin(th), math.cos(th)
+    sp, cp = math.sin(ps), math.cos(ps)
+    ict = 1.0 / ct
+    f = u0 * im
+    a0 = (sp * sf + cp * cf * st) * f  # R e3 F / m  (eq. 5)
+    a1 = (cf * sp * st - cp * sf) * f
+    a2 = (ct * cf * u0 - m * g) * im  # exact zero at hover
     p = fd - st * pd  # eq. (6)
     q = cf * td + ct * sf * pd
     r = -sf * td + ct * cf * pd
-    pdot = (u[1] - (izz - iyy) * q * r) / ixx  # eq. (3)
-    qdot = (u[2] - (ixx - izz) * r * p) / iyy
-    rdot = (u[3] - (iyy - ixx) * p * q) / izz
+    pdot = (u1 - (izz - iyy) * q * r) * iixx  # eq. (3)
+    qdot = (u2 - (ixx - izz) * r * p) * iiyy
+    rdot = (u3 - (iyy - ixx) * p * q) * iizz
     b0 = pdot + ct * td * pd
     b1 = qdot - (-sf * fd * td + (-st * td * sf + ct * cf * fd) * pd)
     b2 = rdot - (-cf * fd * td + (-st * td * cf - ct * sf * fd) * pd)
-    y2 = (sf * b1 + cf * b2) / ct
-    out[9] = b0 + st * y2
-    out[10] = cf * b1 - sf * b2
-    out[11] = y2
+    y2 = (sf * b1 + cf * b2) * ict
+    return (s[3], s[4], s[5], a0, a1, a2, fd, td, pd, b0 + st * y2, cf * b1 - sf * b2, y2)
+
+
+@nb.njit(inline="always", **_OPTS)
+def _axpy12(s, h, k):
+    return (s[0] + h * k[0], s[1] + h * k[1], s[2] + h * k[2], s[3] + h * k[3], s[4] + h * k[4], s[5] + h * k[5],
+            s[6] + h * k[6], s[7] + h * k[7], s[8] + h * k[8], s[9] + h * k[9], s[10] + h * k[10], s[11] + h * k[11])
+
+
+@nb.njit(inline="always", **_OPTS)
+def _rk4_combine(s, h6, k1, k2, k3, k4):
+    """s + h6 (k1 + 2 k2 + 2 k3 + k4), summed left to right."""
+    return (s[0] + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]), s[1] + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            s[2] + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]), s[3] + h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            s[4] + h6 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]), s[5] + h6 * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+            s[6] + h6 * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]), s[7] + h6 * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+            s[8] + h6 * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]), s[9] + h6 * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
+            s[10] + h6 * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]), s[11] + h6 * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]))
 
 
 @nb.njit(**_OPTS)
-def _rk4_scalar(x, u, m, ixx, iyy, izz, g, dt, nsub, S):
-    """``nsub`` RK4 steps of one agent, input held; S (5, 12) scratch (k1..k4, stage state)."""
+def _rk4_scalar(x, u, m, ixx, iyy, izz, g, dt, nsub):
+    """``nsub`` RK4 steps of one agent x (12,) in place, input u (4,) held."""
     h2 = 0.5 * dt
     h6 = dt / 6.0
-    k1, k2, k3, k4, xt = S[0], S[1], S[2], S[3], S[4]
+    im, iixx, iiyy, iizz = 1.0 / m, 1.0 / ixx, 1.0 / iyy, 1.0 / izz
+    u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
+    s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
     for _ in range(nsub):
-        _rhs_scalar(x, u, m, ixx, iyy, izz, g, k1)
-        for j in range(12):
-            xt[j] = x[j] + h2 * k1[j]
-        _rhs_scalar(xt, u, m, ixx, iyy, izz, g, k2)
-        for j in range(12):
-            xt[j] = x[j] + h2 * k2[j]
-        _rhs_scalar(xt, u, m, ixx, iyy, izz, g, k3)
-        for j in range(12):
-            xt[j] = x[j] + dt * k3[j]
-        _rhs_scalar(xt, u, m, ixx, iyy, izz, g, k4)
-        for j in range(12):
-            x[j] = x[j] + h6 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        k1 = _rhs_scalar(s, u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
+        k2 = _rhs_scalar(_axpy12(s, h2, k1), u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
+        k3 = _rhs_scalar(_axpy12(s, h2, k2), u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
+        k4 = _rhs_scalar(_axpy12(s, dt, k3), u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
+        s = _rk4_combine(s, h6, k1, k2, k3, k4)
+    for j in range(12):
+        x[j] = s[j]
 
 
 @nb.njit(**_OPTS)
 def rk4_hold_scalar_py(x, u, m, ixx, iyy, izz, g, dt, nsub):
     """Test hook: the latency path's integrator on one agent, returns the new state."""
     xx = x.copy()
-    _rk4_scalar(xx, u, m, ixx, iyy, izz, g, dt, nsub, np.empty((5, 12)))
+    _rk4_scalar(xx, u, m, ixx, iyy, izz, g, dt, nsub)
     return xx
 
 
@@ -446,11 +462,11 @@ def true_derivs_py(x, u, m, ixx, iyy, izz, g):
     return out
 
 
-@nb.njit(**_OPTS)
-def _torque_map(x, t0, t1, t2, ixx, iyy, izz, out_u):
-    """Corrected eq. (12): tau = J (T tau_bar + T_dot Theta_dot) + Omega x J Omega."""
-    sf, cf = math.sin(x[6]), math.cos(x[6])
-    st, ct = math.sin(x[7]), math.cos(x[7])
+@nb.njit(inline="always", **_OPTS)
+def _torque_map(x, sf, cf, st, ct, t0, t1, t2, ixx, iyy, izz, out_u):
+    """Corrected eq. (12): tau = J (T tau_bar + T_dot Theta_dot) + Omega x J Omega.
+
+    sf, cf, st, ct: sin and cos of phi = x[6] and theta = x[7]."""
     fd, td, pd = x[9], x[10], x[11]
     p = fd - st * pd
     q = cf * td + ct * sf * pd
@@ -558,19 +574,23 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
         for a in range(3):
             fl[o, a] = 0.0 if drop else ff[o, a]
     gp0, gp1, gp2 = GP[i, 0], GP[i, 1], GP[i, 2]
+    # one sin/cos per measured angle, shared by (10), (14)-(15) and (12)
+    sf, cf = math.sin(x[6]), math.cos(x[6])
+    st, ct = math.sin(x[7]), math.cos(x[7])
+    sp, cp = math.sin(x[8]), math.cos(x[8])
     # eq. (10): altitude
     ez = x[2] - gp2
     ezd = x[5] - fl[0, 2]
     vz = fl[1, 2] - k2z * ezd - k1z * ez
     z3 = fl[2, 2] - k2z * (vz - fl[1, 2]) - k1z * ezd
     z4 = fl[3, 2] - k2z * (z3 - fl[2, 2]) - k1z * (vz - fl[1, 2])
-    u0 = m * (vz + g) / (math.cos(x[7]) * math.cos(x[6]))
+    u0 = m * (vz + g) / (ct * cf)
     if law == LAW_CASCADED:
         kp, kd = P[i, P_KP], P[i, P_KD]
         axd = fl[1, 0] + kp * (gp0 - x[0]) + kd * (fl[0, 0] - x[3])
         ayd = fl[1, 1] + kp * (gp1 - x[1]) + kd * (fl[0, 1] - x[4])
         Wz = vz + g
-        c, sn = math.cos(x[8]), math.sin(x[8])
+        c, sn = cp, sp
         num_t = axd * c + ayd * sn
         th_d = math.atan2(num_t, Wz)  # (A3)
         ph_d = math.atan2(axd * sn - ayd * c, math.hypot(num_t, Wz))
@@ -584,8 +604,8 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
         # yaw row of (15)/(18)
         t2 = yd2 - P[i, P_KPSI2] * (x[11] - yd1) - P[i, P_KPSI1] * _wrap(x[8] - yd0)
         if law == LAW_EXACT:
-            ax, ay, jx, jy, A11, A12, A21, A22, zx, zy = flat_terms_jit(
-                x[6], x[7], x[8], x[9], x[10], x[11], t2, vz + g, z3, z4
+            ax, ay, jx, jy, A11, A12, A21, A22, zx, zy = flat_terms_sc_jit(
+                sf, cf, st, ct, sp, cp, x[9], x[10], x[11], t2, vz + g, z3, z4
             )
         else:
             # eq. (16): Xdd = g theta, Ydd = -g phi
@@ -609,7 +629,7 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
         else:
             t0 = -v2 / g  # eq. (18)
             t1 = v1 / g
-    _torque_map(x, t0, t1, t2, ixx, iyy, izz, u)
+    _torque_map(x, sf, cf, st, ct, t0, t1, t2, ixx, iyy, izz, u)
     # actuator limits
     u[0] = min(max(u0, P[i, P_FMIN]), P[i, P_FMAX])
     for a in range(3):
@@ -663,7 +683,6 @@ def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indic
     # zeros, not empty: the stage updates sweep all W lanes, and lanes past the computed
     # ones must not hold garbage (subnormal garbage made whole runs 6x slower)
     BLK = np.zeros((0 if scalar_physics else nblocks, NROW * W))
-    SCR = np.empty((n if scalar_physics else 0, 5, 12))
     n_rec = 0
     status = STATUS_RUNNING
     for step in range(n_steps):
@@ -718,7 +737,7 @@ def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indic
         if scalar_physics:
             for i in nb.prange(n):
                 if FROZEN[i] == 0:
-                    _rk4_scalar(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub, SCR[i])
+                    _rk4_scalar(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub)
                     _check_agent(X, i, tilt_cos_min, FAIL)
         else:
             # in blocks of W agents (structure of arrays, vectorized across the lanes)

@@ -12,16 +12,18 @@ Two backends run the same equations:
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import sys
 import time as _time
+import types
 import warnings
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from .. import observer as obs
-from ..control.base import Controller, Guidance
+from ..control.base import CascadedGains, Controller, FlatnessGains, Guidance
 from ..control.baselines import CascadedController
 from ..control.flatness import FlatnessController
 from ..errors import ParameterError, ScenarioError
@@ -51,6 +53,8 @@ NOISE_CHUNK_BYTES = 32 << 20
 STREAM_CHUNK_BYTES = 64 << 20
 #: refuse in-memory recording that would take more than this fraction of MemAvailable
 RECORD_MEMORY_FRACTION = 0.5
+#: record sets up to this size are allocated without checking the available memory
+RECORD_MEMORY_CHECK_BYTES = 256 * 2**20
 _LAWS = {"exact": K.LAW_EXACT, "small-angle": K.LAW_SMALL, "cascaded": K.LAW_CASCADED}
 _FF = {"none": K.FF_NONE, "observer": K.FF_OBSERVER, "observer-saturated": K.FF_SATURATED, "ideal": K.FF_IDEAL}
 
@@ -90,7 +94,8 @@ def _check_consistency(sc: Scenario) -> None:
             )
 
 
-def _param_row(sc: Scenario, v: QuadrotorParams, is_leader: bool, offset: np.ndarray, ref_index: int, z_const: float = 0.0) -> np.ndarray:
+def _param_row(sc: Scenario, v: QuadrotorParams, is_leader: bool, offset: np.ndarray, ref_index: int, z_const: float = 0.0,
+               gains: FlatnessGains | None = None, cascaded: CascadedGains | None = None) -> np.ndarray:
     P = np.zeros(K.NP)
     P[K.P_M], P[K.P_G] = v.mass, v.gravity
     P[K.P_IXX:K.P_IZZ + 1] = v.inertia
@@ -99,10 +104,10 @@ def _param_row(sc: Scenario, v: QuadrotorParams, is_leader: bool, offset: np.nda
     P[K.P_TQX:K.P_TQZ + 1] = math.inf if v.torque_max is None else v.torque_max
     c = sc.controller
     P[K.P_LAW] = _LAWS[c.law]
-    g = c.gains.build()
+    g = c.gains.build() if gains is None else gains
     P[K.P_KX:K.P_KX + 4] = g.kx
     P[K.P_KY:K.P_KY + 4] = g.ky
-    cg = c.cascaded.build()
+    cg = c.cascaded.build() if cascaded is None else cascaded
     if c.law == "cascaded":
         P[K.P_KZ1], P[K.P_KZ2] = cg.kz
     else:
@@ -127,14 +132,41 @@ def _param_row(sc: Scenario, v: QuadrotorParams, is_leader: bool, offset: np.nda
     return P
 
 
-def _constant_altitude(b: BuiltScenario) -> np.ndarray:
-    """Z^d_i = r_Z(0) + d_i0^Z of each agent: the constant altitude guidance of sec. 4."""
-    return b.reference.evaluate(np.array(0.0), order=0)[0, 2] + b.offsets[:, 2]
+def _constant_altitude(b: BuiltScenario, r_z0: float | None = None) -> np.ndarray:
+    """Z^d_i = r_Z(0) + d_i0^Z of each agent: the constant altitude guidance of sec. 4.
+
+    r_z0: the reference altitude at t = 0 if the caller has it already."""
+    if r_z0 is None:
+        r_z0 = b.reference.evaluate(np.array(0.0), order=0)[0, 2]
+    return r_z0 + b.offsets[:, 2]
 
 
 def _noise_std(sc: Scenario) -> np.ndarray:
     s = sc.sensors
     return np.repeat([s.position_noise_std, s.velocity_noise_std, s.angle_noise_std, s.rate_noise_std], 3)
+
+
+def _observer_matrices(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """(Ad, Bd) of the scenario's observer at its control period (read-only arrays).
+
+    The common designs (``gains`` = "bandwidth" or "paper") are memoized by their numbers."""
+    o = sc.observer
+    if o.gains in ("bandwidth", "paper"):
+        try:
+            return _observer_matrices_cached(o.gains, o.bandwidth, o.measured, sc.sim.control_period, o.discretization)
+        except TypeError:  # unhashable: not memoized
+            pass
+    Ad, Bd = obs.discretize(observer_gain(sc), o.measured, sc.sim.control_period, o.discretization)
+    return Ad, Bd
+
+
+@functools.lru_cache(maxsize=256)
+def _observer_matrices_cached(gains: str, bandwidth: Any, measured: str, dt: float, method: str) -> tuple[np.ndarray, np.ndarray]:
+    o = types.SimpleNamespace(observer=types.SimpleNamespace(gains=gains, bandwidth=bandwidth, measured=measured, poles=None, L=None))
+    Ad, Bd = obs.discretize(observer_gain(o), measured, dt, method)  # type: ignore[arg-type]
+    Ad.setflags(write=False)
+    Bd.setflags(write=False)
+    return Ad, Bd
 
 
 def true_position_derivatives(x: np.ndarray, u: np.ndarray, params: Sequence[QuadrotorParams]) -> np.ndarray:
@@ -216,6 +248,8 @@ class Simulator:
     # ---------------------------------------------------------------------------------
     def _reference_samples(self) -> np.ndarray:
         t = np.arange(self.n_steps + 1) * self.dt_ctrl
+        if len(self.built) == 1:
+            return self.built[0].reference.evaluate(t, order=5)[None]  # (1, k, 6, 4), no copy
         return np.stack([b.reference.evaluate(t, order=5) for b in self.built])  # (runs, k, 6, 4)
 
     def run(self) -> "Any":
@@ -258,10 +292,10 @@ class Simulator:
         ip_parts = [np.zeros(1, dtype=np.int64)]
         ix_parts = [np.zeros(0, dtype=np.int64)]
         nnz = 0
+        REF = self._reference_samples()
         for r, b in enumerate(self.built):
             sc = b.scenario
-            L = observer_gain(sc)
-            Ad, Bd = obs.discretize(L, sc.observer.measured, sc.sim.control_period, sc.observer.discretization)
+            Ad, Bd = _observer_matrices(sc)
             ip, ix = b.topology.csr()
             base = r * n
             rows: dict[tuple[int, bool], np.ndarray] = {}  # one parameter row per (vehicle, leader)
@@ -269,10 +303,10 @@ class Simulator:
                 v, lead = b.vehicles[i], bool(b.topology.is_leader[i])
                 row = rows.get((id(v), lead))
                 if row is None:
-                    row = rows[(id(v), lead)] = _param_row(sc, v, lead, np.zeros(3), r)
+                    row = rows[(id(v), lead)] = _param_row(sc, v, lead, np.zeros(3), r, gains=b.gains, cascaded=b.cascaded)
                 P[base + i] = row
             P[base:base + n, K.P_OFF:K.P_OFF + 3] = b.offsets
-            P[base:base + n, K.P_ZD] = _constant_altitude(b)
+            P[base:base + n, K.P_ZD] = _constant_altitude(b, float(REF[r, 0, 0, 2]))
             AD[base:base + n] = Ad
             BD[base:base + n, :, : Bd.shape[1]] = Bd
             X[base:base + n] = b.x0
@@ -281,7 +315,6 @@ class Simulator:
             nnz += len(ix)
         indptr_a = np.concatenate(ip_parts)
         indices_a = np.concatenate(ix_parts)
-        REF = self._reference_samples()
         U = np.zeros((N, 4))
         U[:, 0] = P[:, K.P_M] * P[:, K.P_G]
         Z = np.zeros((N, 3, 5))
@@ -295,11 +328,13 @@ class Simulator:
         stream_to = getattr(self, "stream_to", None)
         if stream_to is None:
             cap = n_rec_total
-            try:
-                with open("/proc/meminfo") as fh:
-                    avail = next(int(line.split()[1]) * 1024 for line in fh if line.startswith("MemAvailable:"))
-            except (OSError, StopIteration, ValueError):
-                avail = 0
+            avail = 0  # small record sets are not worth reading /proc/meminfo for
+            if cap * rec_bytes > RECORD_MEMORY_CHECK_BYTES:
+                try:
+                    with open("/proc/meminfo") as fh:
+                        avail = next(int(line.split()[1]) * 1024 for line in fh if line.startswith("MemAvailable:"))
+                except (OSError, StopIteration, ValueError):
+                    avail = 0
             if avail and cap * rec_bytes > RECORD_MEMORY_FRACTION * avail:
                 raise ParameterError(
                     f"recording {N} agents x {cap} samples needs {cap * rec_bytes / 2**30:.1f} GiB, more than "
@@ -320,7 +355,7 @@ class Simulator:
         FAIL = np.zeros(N, dtype=np.int64)
         std = np.stack([_noise_std(b.scenario) for b in self.built])  # (R, 12)
         noisy = bool(np.any(std > 0))
-        rngs = [np.random.default_rng([b.scenario.sim.seed, 2]) for b in self.built]
+        rngs = [np.random.default_rng([b.scenario.sim.seed, 2]) for b in self.built] if noisy else []
         tilt_cos = math.cos(math.radians(s0.tilt_limit_deg))
         par = s0.parallel == "on" or (s0.parallel == "auto" and N >= PARALLEL_MIN_AGENTS)
         kernel = K.advance_parallel if par else K.advance_serial
