@@ -174,3 +174,50 @@ def test_exact_law_uses_det_a_and_is_finite_at_25_deg():
     A11, A12, A21, A22 = out[4:8]
     det = A11 * A22 - A12 * A21
     assert np.isclose(det, 9.81**2 / np.cos(phi) ** 2 / np.cos(th) ** 3, rtol=1e-12)
+
+
+# ---- gain design helpers (plain-Python polynomial, memoized designs) -------------------
+@pytest.mark.parametrize(
+    "poles",
+    [[-1.0], [-2.0, -3.0], [-0.45] * 4, [-1 + 2j, -1 - 2j, -3.0], [-0.5 + 1j, -0.5 - 1j, -2 + 0.3j, -2 - 0.3j], [-50.0] * 5],
+)
+def test_gains_from_poles_equals_numpy_poly(poles):
+    from flatform.control.base import gains_from_poles
+
+    k = gains_from_poles(poles)
+    ref = np.poly(poles).real[1:][::-1]
+    assert np.allclose(k, ref, rtol=1e-14, atol=0.0)
+    coeffs = np.concatenate([[1.0], np.asarray(k)[::-1]])  # s^n + k_n s^(n-1) + ... + k_1
+    for p in poles:  # every pole is a root (repeated roots make np.roots itself inaccurate)
+        assert abs(np.polyval(coeffs, p)) <= 1e-12 * np.polyval(np.abs(coeffs), abs(p))
+
+
+@pytest.mark.parametrize(("poles", "match"), [([], "empty"), ([-1.0, 0.5], r"poles\[1\]"), ([-1 + 1j, -2.0], "conjugation"), ([np.nan], r"poles\[0\]")])
+def test_gains_from_poles_errors(poles, match):
+    from flatform.control.base import gains_from_poles
+    from flatform.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=match):
+        gains_from_poles(poles)
+
+
+def test_from_bandwidth_memoized_equals_direct_and_is_frozen():
+    a = FlatnessGains.from_bandwidth(0.7)
+    b = FlatnessGains._from_bandwidth(0.7, None, None)
+    assert a == b and a is FlatnessGains.from_bandwidth(0.7)
+    assert np.allclose(a.kx, (0.7**4, 4 * 0.7**3, 6 * 0.7**2, 4 * 0.7), rtol=1e-15, atol=0.0)  # (s + w)^4
+    import dataclasses
+
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.kx = (1.0, 1.0, 1.0, 1.0)  # frozen: sharing the memoized object is safe
+    from flatform.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="omega_xy"):
+        FlatnessGains.from_bandwidth(-1.0)
+
+
+def test_vehicle_presets_are_shared_and_read_only():
+    a = QuadrotorParams.preset("crazyflie")
+    assert a is QuadrotorParams.preset("crazyflie")
+    with pytest.raises(ValueError):
+        a.inertia[0] = 1.0
