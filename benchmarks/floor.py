@@ -130,7 +130,7 @@ def _control_min(BLK, ZS, OFF, AD, BD, k, dt_ctrl, n, g, m, ixx, iyy, izz, kx, k
         det = A11 * A22 - A12 * A21
         t0 = (A22 * r1 - A12 * r2) / det
         t1 = (-A21 * r1 + A11 * r2) / det
-        K._torque_map(xs, sf, cf, st, ct, t0, t1, t2, ixx, iyy, izz, u)
+        u[1], u[2], u[3] = K._torque_map(xs[9], xs[10], xs[11], sf, cf, st, ct, t0, t1, t2, ixx, iyy, izz)
         B[_UO + l] = min(max(u[0], 0.0), fmax)
         for a in range(3):
             B[_UO + (1 + a) * W + l] = min(max(u[1 + a], -tq), tq)

@@ -136,6 +136,18 @@ def test_batch_of_single_agent_runs_equals_single_runs():
         assert np.array_equal(batch.dataset["states"].values[k], simulate(sc, warn=False).dataset["states"].values)
 
 
+def test_latency_path_parallel_batch_equals_serial_single_runs():
+    """The latency path (fused multiply-adds allowed) gives the same bits in the parallel
+    kernel, in a batch, as in the serial kernel alone."""
+    scs = [_team(2, graph={"kind": "line"}, **{"formation.shape": "line", "sim.seed": s, "sim.parallel": "on",
+                                               "feedforward.mode": "observer", "sensors.position_noise_std": 0.01}) for s in range(3)]
+    batch = simulate_batch(scs)
+    for k, sc in enumerate(scs):
+        alone = simulate(sc.with_overrides({"sim.parallel": "off"}), warn=False).dataset
+        assert np.array_equal(batch.dataset["states"].values[k], alone["states"].values)
+        assert np.array_equal(batch.dataset["inputs"].values[k], alone["inputs"].values)
+
+
 def test_several_blocks_with_a_padded_tail_match_numpy():
     sc = _team(11, **{"feedforward.mode": "observer", "sensors.position_noise_std": 0.005})
     a = simulate(sc, backend="numba", warn=False)

@@ -258,10 +258,13 @@ def _rk4_block(B, dt, nsub, nl):
 # One agent's RK4 stages are a dependency chain (angles -> sin/cos -> angular accelerations
 # -> next stage's angles), so this path is written for latency: the state and the slopes
 # are 12-tuples (LLVM keeps them in registers; with arrays every stage went through memory
-# and its aliasing barriers), and the divisions by m, Ixx, Iyy, Izz and cos(theta) are
-# multiplications by reciprocals computed off the chain. That rounds differently from the
-# block path by an ulp or so (tested within 1e-12); the path is chosen per run, so a run
-# keeps the same bits alone or in a batch.
+# and its aliasing barriers), the divisions by m, Ixx, Iyy, Izz and cos(theta) are
+# multiplications by reciprocals computed off the chain, and a * b + c may be contracted to
+# one fused multiply-add (fastmath "contract" only: no reassociation, no approximations;
+# a shorter chain, one rounding instead of two). That rounds differently from the block
+# path by an ulp or so (tested within 1e-12); the path is chosen per run and compiled once
+# (a function of its own, not inlined into the kernels), so a run keeps the same bits
+# alone or in a batch, serial or parallel.
 @nb.njit(inline="always", **_OPTS)
 def _rhs_scalar(s, u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g):
     """Eq. (3): x_dot for one agent, libm sin/cos; s and the result are 12-tuples.
@@ -306,14 +309,17 @@ def _rk4_combine(s, h6, k1, k2, k3, k4):
             s[10] + h6 * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]), s[11] + h6 * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]))
 
 
-@nb.njit(**_OPTS)
-def _rk4_scalar(x, u, m, ixx, iyy, izz, g, dt, nsub):
-    """``nsub`` RK4 steps of one agent x (12,) in place, input u (4,) held."""
+@nb.njit(fastmath={"contract"}, **_OPTS)
+def _rk4_scalar(X, U, i, m, ixx, iyy, izz, g, dt, nsub):
+    """``nsub`` RK4 steps of agent i (row i of X (n, 12), in place), input U[i] held.
+
+    Rows are indexed, not sliced: a slice is an array view whose reference count numba
+    updates atomically, which costs more than this function's arithmetic per step."""
     h2 = 0.5 * dt
     h6 = dt / 6.0
     im, iixx, iiyy, iizz = 1.0 / m, 1.0 / ixx, 1.0 / iyy, 1.0 / izz
-    u0, u1, u2, u3 = u[0], u[1], u[2], u[3]
-    s = (x[0], x[1], x[2], x[3], x[4], x[5], x[6], x[7], x[8], x[9], x[10], x[11])
+    u0, u1, u2, u3 = U[i, 0], U[i, 1], U[i, 2], U[i, 3]
+    s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6], X[i, 7], X[i, 8], X[i, 9], X[i, 10], X[i, 11])
     for _ in range(nsub):
         k1 = _rhs_scalar(s, u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
         k2 = _rhs_scalar(_axpy12(s, h2, k1), u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
@@ -321,15 +327,15 @@ def _rk4_scalar(x, u, m, ixx, iyy, izz, g, dt, nsub):
         k4 = _rhs_scalar(_axpy12(s, dt, k3), u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
         s = _rk4_combine(s, h6, k1, k2, k3, k4)
     for j in range(12):
-        x[j] = s[j]
+        X[i, j] = s[j]
 
 
 @nb.njit(**_OPTS)
 def rk4_hold_scalar_py(x, u, m, ixx, iyy, izz, g, dt, nsub):
     """Test hook: the latency path's integrator on one agent, returns the new state."""
-    xx = x.copy()
-    _rk4_scalar(xx, u, m, ixx, iyy, izz, g, dt, nsub)
-    return xx
+    xx = x.copy().reshape(1, 12)
+    _rk4_scalar(xx, u.reshape(1, 4), 0, m, ixx, iyy, izz, g, dt, nsub)
+    return xx[0]
 
 
 @nb.njit(inline="always", **_OPTS)
@@ -463,20 +469,18 @@ def true_derivs_py(x, u, m, ixx, iyy, izz, g):
 
 
 @nb.njit(inline="always", **_OPTS)
-def _torque_map(x, sf, cf, st, ct, t0, t1, t2, ixx, iyy, izz, out_u):
+def _torque_map(fd, td, pd, sf, cf, st, ct, t0, t1, t2, ixx, iyy, izz):
     """Corrected eq. (12): tau = J (T tau_bar + T_dot Theta_dot) + Omega x J Omega.
 
-    sf, cf, st, ct: sin and cos of phi = x[6] and theta = x[7]."""
-    fd, td, pd = x[9], x[10], x[11]
+    fd, td, pd: Euler-angle rates; sf, cf, st, ct: sin and cos of phi and theta; t0..t2:
+    tau_bar. Returns (tau_phi, tau_theta, tau_psi)."""
     p = fd - st * pd
     q = cf * td + ct * sf * pd
     r = -sf * td + ct * cf * pd
     od0 = t0 - st * t2 + (-ct * td * pd)
     od1 = cf * t1 + ct * sf * t2 + (-sf * fd * td + (-st * td * sf + ct * cf * fd) * pd)
     od2 = -sf * t1 + ct * cf * t2 + (-cf * fd * td + (-st * td * cf - ct * sf * fd) * pd)
-    out_u[1] = ixx * od0 + (izz - iyy) * q * r
-    out_u[2] = iyy * od1 + (ixx - izz) * r * p
-    out_u[3] = izz * od2 + (iyy - ixx) * p * q
+    return ixx * od0 + (izz - iyy) * q * r, iyy * od1 + (ixx - izz) * r * p, izz * od2 + (iyy - ixx) * p * q
 
 
 @nb.njit(**_OPTS)
@@ -487,7 +491,6 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
     feedforward used and ZREC[i] (3, 5) the observer estimate used (before its update).
     GV[i] (3), FFL[i] (4, 3) and ZN[i] (5) are scratch rows: no allocation per agent.
     """
-    x = MEAS[i]
     lead = P[i, P_LEADER]
     ridx = int(P[i, P_REF])
     s = indptr[i]
@@ -521,10 +524,9 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
         yd1 = 0.0
         yd2 = 0.0
     # ---- feedforward of the derivatives of the guidance vector ----
-    ff = FF[i]
     for o in range(4):
         for a in range(3):
-            ff[o, a] = 0.0
+            FF[i, o, a] = 0.0
     mode = int(P[i, P_FF])
     if mode == FF_OBSERVER or mode == FF_SATURATED:
         saturate = mode == FF_SATURATED and t <= P[i, P_TCONV]
@@ -532,7 +534,6 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
             for a in range(3):
                 Z[i, a, 0] = GP[i, a]
                 Z[i, a, 1] = GV[i, a] if measvel else 0.0
-        zn = ZN[i]
         for a in range(3):
             for o in range(5):
                 ZREC[i, a, o] = Z[i, a, o]
@@ -540,15 +541,15 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
                 val = Z[i, a, o + 1]
                 if saturate:
                     val = _sat(val, P[i, P_B + o])  # eq. (33) with bounds (34)
-                ff[o, a] = val
+                FF[i, o, a] = val
             # eq. (20), discretized: z(k+1) = Ad z(k) + Bd y(k)
             for r in range(5):
                 acc = BD[i, r, 0] * GP[i, a] + BD[i, r, 1] * GV[i, a]
                 for c in range(5):
                     acc += AD[i, r, c] * Z[i, a, c]
-                zn[r] = acc
+                ZN[i, r] = acc
             for r in range(5):
-                Z[i, a, r] = zn[r]
+                Z[i, a, r] = ZN[i, r]
     elif mode == FF_IDEAL:
         for a in range(3):
             for o in range(4):
@@ -557,38 +558,37 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
                     acc += DER[indices[jj], o + 1, a]
                 if lead > 0.5:
                     acc += REF[ridx, k, o + 1, a]
-                ff[o, a] = acc / denom
+                FF[i, o, a] = acc / denom
     if zconst:
         for o in range(4):
-            ff[o, 2] = 0.0
+            FF[i, o, 2] = 0.0
     # ---- control law ----
     m = P[i, P_M]
     g = P[i, P_G]
     ixx, iyy, izz = P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ]
     law = int(P[i, P_LAW])
-    u = U[i]
     k1z, k2z = P[i, P_KZ1], P[i, P_KZ2]
-    fl = FFL[i]  # the feedforward the law uses (the cascaded baseline may drop it)
+    # FFL[i]: the feedforward the law uses (the cascaded baseline may drop it)
     drop = law == LAW_CASCADED and P[i, P_CASCFF] < 0.5
     for o in range(4):
         for a in range(3):
-            fl[o, a] = 0.0 if drop else ff[o, a]
+            FFL[i, o, a] = 0.0 if drop else FF[i, o, a]
     gp0, gp1, gp2 = GP[i, 0], GP[i, 1], GP[i, 2]
     # one sin/cos per measured angle, shared by (10), (14)-(15) and (12)
-    sf, cf = math.sin(x[6]), math.cos(x[6])
-    st, ct = math.sin(x[7]), math.cos(x[7])
-    sp, cp = math.sin(x[8]), math.cos(x[8])
+    sf, cf = math.sin(MEAS[i, 6]), math.cos(MEAS[i, 6])
+    st, ct = math.sin(MEAS[i, 7]), math.cos(MEAS[i, 7])
+    sp, cp = math.sin(MEAS[i, 8]), math.cos(MEAS[i, 8])
     # eq. (10): altitude
-    ez = x[2] - gp2
-    ezd = x[5] - fl[0, 2]
-    vz = fl[1, 2] - k2z * ezd - k1z * ez
-    z3 = fl[2, 2] - k2z * (vz - fl[1, 2]) - k1z * ezd
-    z4 = fl[3, 2] - k2z * (z3 - fl[2, 2]) - k1z * (vz - fl[1, 2])
+    ez = MEAS[i, 2] - gp2
+    ezd = MEAS[i, 5] - FFL[i, 0, 2]
+    vz = FFL[i, 1, 2] - k2z * ezd - k1z * ez
+    z3 = FFL[i, 2, 2] - k2z * (vz - FFL[i, 1, 2]) - k1z * ezd
+    z4 = FFL[i, 3, 2] - k2z * (z3 - FFL[i, 2, 2]) - k1z * (vz - FFL[i, 1, 2])
     u0 = m * (vz + g) / (ct * cf)
     if law == LAW_CASCADED:
         kp, kd = P[i, P_KP], P[i, P_KD]
-        axd = fl[1, 0] + kp * (gp0 - x[0]) + kd * (fl[0, 0] - x[3])
-        ayd = fl[1, 1] + kp * (gp1 - x[1]) + kd * (fl[0, 1] - x[4])
+        axd = FFL[i, 1, 0] + kp * (gp0 - MEAS[i, 0]) + kd * (FFL[i, 0, 0] - MEAS[i, 3])
+        ayd = FFL[i, 1, 1] + kp * (gp1 - MEAS[i, 1]) + kd * (FFL[i, 0, 1] - MEAS[i, 4])
         Wz = vz + g
         c, sn = cp, sp
         num_t = axd * c + ayd * sn
@@ -597,28 +597,28 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
         mt = P[i, P_MAXTILT]
         th_d = min(max(th_d, -mt), mt)
         ph_d = min(max(ph_d, -mt), mt)
-        t0 = P[i, P_KPATT] * (ph_d - x[6]) - P[i, P_KDATT] * x[9]
-        t1 = P[i, P_KPATT + 1] * (th_d - x[7]) - P[i, P_KDATT + 1] * x[10]
-        t2 = P[i, P_KPATT + 2] * _wrap(yd0 - x[8]) + P[i, P_KDATT + 2] * (yd1 - x[11]) + yd2
+        t0 = P[i, P_KPATT] * (ph_d - MEAS[i, 6]) - P[i, P_KDATT] * MEAS[i, 9]
+        t1 = P[i, P_KPATT + 1] * (th_d - MEAS[i, 7]) - P[i, P_KDATT + 1] * MEAS[i, 10]
+        t2 = P[i, P_KPATT + 2] * _wrap(yd0 - MEAS[i, 8]) + P[i, P_KDATT + 2] * (yd1 - MEAS[i, 11]) + yd2
     else:
         # yaw row of (15)/(18)
-        t2 = yd2 - P[i, P_KPSI2] * (x[11] - yd1) - P[i, P_KPSI1] * _wrap(x[8] - yd0)
+        t2 = yd2 - P[i, P_KPSI2] * (MEAS[i, 11] - yd1) - P[i, P_KPSI1] * _wrap(MEAS[i, 8] - yd0)
         if law == LAW_EXACT:
             ax, ay, jx, jy, A11, A12, A21, A22, zx, zy = flat_terms_sc_jit(
-                sf, cf, st, ct, sp, cp, x[9], x[10], x[11], t2, vz + g, z3, z4
+                sf, cf, st, ct, sp, cp, MEAS[i, 9], MEAS[i, 10], MEAS[i, 11], t2, vz + g, z3, z4
             )
         else:
             # eq. (16): Xdd = g theta, Ydd = -g phi
-            ax = g * x[7]
-            ay = -g * x[6]
-            jx = g * x[10]
-            jy = -g * x[9]
+            ax = g * MEAS[i, 7]
+            ay = -g * MEAS[i, 6]
+            jx = g * MEAS[i, 10]
+            jy = -g * MEAS[i, 9]
             A11 = A12 = A21 = A22 = zx = zy = 0.0
         kx0, kx1, kx2, kx3 = P[i, P_KX], P[i, P_KX + 1], P[i, P_KX + 2], P[i, P_KX + 3]
         ky0, ky1, ky2, ky3 = P[i, P_KY], P[i, P_KY + 1], P[i, P_KY + 2], P[i, P_KY + 3]
         # eqs. (14)/(17)/(33)
-        v1 = fl[3, 0] - kx3 * (jx - fl[2, 0]) - kx2 * (ax - fl[1, 0]) - kx1 * (x[3] - fl[0, 0]) - kx0 * (x[0] - gp0)
-        v2 = fl[3, 1] - ky3 * (jy - fl[2, 1]) - ky2 * (ay - fl[1, 1]) - ky1 * (x[4] - fl[0, 1]) - ky0 * (x[1] - gp1)
+        v1 = FFL[i, 3, 0] - kx3 * (jx - FFL[i, 2, 0]) - kx2 * (ax - FFL[i, 1, 0]) - kx1 * (MEAS[i, 3] - FFL[i, 0, 0]) - kx0 * (MEAS[i, 0] - gp0)
+        v2 = FFL[i, 3, 1] - ky3 * (jy - FFL[i, 2, 1]) - ky2 * (ay - FFL[i, 1, 1]) - ky1 * (MEAS[i, 4] - FFL[i, 0, 1]) - ky0 * (MEAS[i, 1] - gp1)
         if law == LAW_EXACT:
             # eq. (15): [phi_dd, theta_dd] = A^-1 (v - zeta)
             r1 = v1 - zx
@@ -629,12 +629,12 @@ def _control_agent(i, t, k, MEAS, P, indptr, indices, REF, Z, AD, BD, DER, U, GP
         else:
             t0 = -v2 / g  # eq. (18)
             t1 = v1 / g
-    _torque_map(x, sf, cf, st, ct, t0, t1, t2, ixx, iyy, izz, u)
+    U[i, 1], U[i, 2], U[i, 3] = _torque_map(MEAS[i, 9], MEAS[i, 10], MEAS[i, 11], sf, cf, st, ct, t0, t1, t2, ixx, iyy, izz)
     # actuator limits
-    u[0] = min(max(u0, P[i, P_FMIN]), P[i, P_FMAX])
+    U[i, 0] = min(max(u0, P[i, P_FMIN]), P[i, P_FMAX])
     for a in range(3):
         lim = P[i, P_TQX + a]
-        u[1 + a] = min(max(u[1 + a], -lim), lim)
+        U[i, 1 + a] = min(max(U[i, 1 + a], -lim), lim)
 
 
 @nb.njit(inline="always", **_OPTS)
@@ -737,7 +737,7 @@ def _advance_impl(k0, n_steps, nsub, dt, dt_ctrl, X, U, Z, DER, P, indptr, indic
         if scalar_physics:
             for i in nb.prange(n):
                 if FROZEN[i] == 0:
-                    _rk4_scalar(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub)
+                    _rk4_scalar(X, U, i, P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub)
                     _check_agent(X, i, tilt_cos_min, FAIL)
         else:
             # in blocks of W agents (structure of arrays, vectorized across the lanes)
