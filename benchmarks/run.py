@@ -151,7 +151,17 @@ def case_vs_rotorpy(quick: bool) -> dict:
     flatform.simulate(sc, warn=False)
     out["flatform_first_call_s"] = time.perf_counter() - t0  # compile or cache load + run
     reps = 5 if quick else 20
+    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     e2e, res = _best(lambda: flatform.simulate(sc, warn=False), reps)
+    out["flatform_page_faults_per_call"] = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / reps
+    # "fresh": every call a scenario of its own (radius, gains and observer bandwidths 1e-9
+    # apart), so nothing memoized by value (gains, observer matrices, reference and its
+    # samples) is reused: the cost of a sweep whose every run differs
+    fresh_scs = [sc.with_overrides({"reference.radius": RADIUS + 1e-9 * (k + 1), "controller.gains.bandwidth": 2.0 + 1e-9 * (k + 1),
+                                    "observer.bandwidth": 8.0 + 1e-9 * (k + 1)}) for k in range(reps)]
+    it = iter(fresh_scs)
+    fresh, _ = _best(lambda: flatform.simulate(next(it), warn=False), reps)
+    out["flatform_fresh_s_per_agent_s"] = fresh / T_FINAL
     kern = min(float(flatform.simulate(sc, warn=False).dataset.attrs["wall_time_s"]) for _ in range(reps))
     ds = res.dataset
     err = np.linalg.norm(ds["formation_error"].values[:, 0, :], axis=-1)
@@ -169,7 +179,12 @@ def case_vs_rotorpy(quick: bool) -> dict:
         return out
     import rotorpy
 
-    out["rotorpy_version"] = getattr(rotorpy, "__version__", "3.x")
+    try:
+        from importlib.metadata import version
+
+        out["rotorpy_version"] = version("rotorpy")
+    except Exception:  # not installed as a distribution
+        out["rotorpy_version"] = getattr(rotorpy, "__version__", "3.x")
     _rotorpy_run()  # warm-up (imports, first-call caches)
     rp, info = _best(_rotorpy_run, 1 if quick else 3)
     out["rotorpy_s_per_vehicle_s"] = rp / T_FINAL
@@ -177,6 +192,7 @@ def case_vs_rotorpy(quick: bool) -> dict:
     out["rotorpy_sim_rate_hz"] = round(info["steps"] / info["t_end"])
     out["ratio"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_s_per_agent_s"]
     out["ratio_kernel"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_kernel_s_per_agent_s"]
+    out["ratio_fresh"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_fresh_s_per_agent_s"]
     return out
 
 
@@ -501,6 +517,7 @@ def report(res: dict) -> list[str]:
             L.append(f"vs-rotorpy        ERROR {v['error']}")
         else:
             L.append(f"vs-rotorpy        flatform {_f(v['flatform_s_per_agent_s'])} s/vehicle-s end to end, "
+                     f"{_f(v.get('flatform_fresh_s_per_agent_s'))} with a new scenario each call, "
                      f"{_f(v.get('flatform_kernel_s_per_agent_s'))} kernel ({_f(v.get('flatform_ns_per_agent_step_kernel'), '{:.0f}')} ns/agent-step); "
                      f"first call (compile or cache load) {_f(v.get('flatform_first_call_s'))} s; rms error {_f(v.get('flatform_rms_tracking_error_m'))} m{_oth(v)}")
             if v.get("rotorpy_s_per_vehicle_s") is None:
@@ -509,7 +526,7 @@ def report(res: dict) -> list[str]:
             else:
                 L.append(f"vs-rotorpy        RotorPy {v.get('rotorpy_version')} {_f(v['rotorpy_s_per_vehicle_s'])} s/vehicle-s "
                          f"(sim_rate {v.get('rotorpy_sim_rate_hz')} Hz, rms error {_f(v.get('rotorpy_rms_tracking_error_m'))} m)")
-                goals.append(("vs-rotorpy: flatform >= 1,000x cheaper (end to end)", v["ratio"] >= 1000, f"ratio {v['ratio']:.0f}x end to end, {v['ratio_kernel']:.0f}x kernel only"))
+                goals.append(("vs-rotorpy: flatform >= 1,000x cheaper (end to end)", v["ratio"] >= 1000, f"ratio {v['ratio']:.0f}x end to end ({v['ratio_fresh']:.0f}x with a new scenario each call), {v['ratio_kernel']:.0f}x kernel only"))
     if "paper-simulation" in res:
         v = res["paper-simulation"]
         for label in ("cold_cache", "warm_cache"):

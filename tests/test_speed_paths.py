@@ -225,3 +225,33 @@ def test_memory_guard_skips_small_record_sets(monkeypatch):
     """Records below RECORD_MEMORY_CHECK_BYTES are allocated without reading /proc/meminfo."""
     monkeypatch.setattr(engine, "RECORD_MEMORY_FRACTION", 1e-12)
     assert Simulator(_team(4)).run().status == "completed"
+
+
+# ---- memoized set-up ---------------------------------------------------------------------
+def test_reference_memo_is_by_value_and_skips_csv_files(tmp_path):
+    from flatform.scenario import _reference_and_start
+
+    a = _reference_and_start({"kind": "circle", "radius": 2.0, "omega": 0.3})
+    assert a is _reference_and_start({"kind": "circle", "radius": 2.0, "omega": 0.3})
+    b = _reference_and_start({"kind": "circle", "radius": 2.5, "omega": 0.3})
+    assert b[0].radius == 2.5 and a[0].radius == 2.0
+    assert not a[1].flags.writeable and np.array_equal(a[1], [2.0, 0.0, 1.0, 0.0])  # default centre at 1 m
+    # a CSV file may change between two runs: the second run must see the new file
+    f = tmp_path / "track.csv"
+    rows = [[0.1 * k, 0.05 * k, 0.0, 1.0] for k in range(12)]
+    np.savetxt(f, rows, delimiter=",", header="t,X,Y,Z", comments="")
+    sc = _team(1, graph={"kind": "edges", "edges": []}, **{"formation.shape": "line"})
+    sc = sc.with_overrides({"reference": {"kind": "csv", "path": str(f)}, "sim.duration": 0.2})
+    first = simulate(sc, warn=False).dataset["states"].values[0, 0, :3]
+    np.savetxt(f, [[r[0], r[1] + 1.0, r[2], r[3]] for r in rows], delimiter=",", header="t,X,Y,Z", comments="")
+    second = simulate(sc, warn=False).dataset["states"].values[0, 0, :3]
+    assert np.allclose(second - first, [1.0, 0.0, 0.0], atol=1e-9)
+
+
+def test_reference_grid_memo_matches_a_fresh_evaluation():
+    ref = _team(3).build().reference
+    g = engine._reference_grid(ref, 50, 0.02)
+    assert g is engine._reference_grid(ref, 50, 0.02)
+    assert np.array_equal(g, ref.evaluate(np.arange(51) * 0.02, order=5))
+    assert engine._reference_grid(ref, 50, 0.01).shape == (51, 6, 4)
+    assert not np.array_equal(engine._reference_grid(ref, 50, 0.01), g)

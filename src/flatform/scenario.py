@@ -1025,6 +1025,46 @@ class _Section:
         return False
 
 
+def _frozen_key(v: Any) -> Any:
+    """A hashable copy of a model dump (lists become tuples)."""
+    if isinstance(v, dict):
+        return tuple((k, _frozen_key(x)) for k, x in v.items())
+    if isinstance(v, (list, tuple)):
+        return tuple(_frozen_key(x) for x in v)
+    return v
+
+
+def _reference_and_start(d: dict[str, Any]) -> tuple[Reference, np.ndarray]:
+    """The reference of a ``reference`` section and r(0) = [X, Y, Z, psi] at t = 0 (checked
+    finite). Memoized by the section's values (references are frozen), except ``csv``,
+    whose file may change between runs."""
+    if d.get("kind") == "csv":
+        return _build_reference(d)
+    key = _frozen_key(d)
+    try:
+        hit = _REFERENCE_CACHE.get(key)
+    except TypeError:  # an unhashable value
+        return _build_reference(d)
+    if hit is None:
+        hit = _build_reference(d)
+        if len(_REFERENCE_CACHE) >= 64:
+            _REFERENCE_CACHE.pop(next(iter(_REFERENCE_CACHE)))
+        _REFERENCE_CACHE[key] = hit
+    return hit
+
+
+_REFERENCE_CACHE: dict[Any, tuple[Reference, np.ndarray]] = {}
+
+
+def _build_reference(d: dict[str, Any]) -> tuple[Reference, np.ndarray]:
+    ref = reference_from_dict(d)
+    r0 = ref.evaluate(np.array([0.0]), order=0)[0, 0]
+    if not np.all(np.isfinite(r0)):
+        raise FieldError("", "r(0) is not finite")
+    r0.setflags(write=False)
+    return ref, r0
+
+
 def build_scenario(sc: Scenario) -> BuiltScenario:
     """Build the simulator's objects; every failure is a ScenarioError naming a field path."""
     n = sc.team.n_agents
@@ -1036,10 +1076,7 @@ def build_scenario(sc: Scenario) -> BuiltScenario:
         if not np.all(np.isfinite(offsets)):
             raise FieldError("", "offsets are not finite", offsets)
     with ctx.at("reference"):
-        ref = reference_from_dict(sc.reference.model_dump())
-        r0 = ref.evaluate(np.array([0.0]), order=0)
-        if not np.all(np.isfinite(r0)):
-            raise FieldError("", "r(0) is not finite")
+        ref, r0 = _reference_and_start(sc.reference.model_dump())
     if sc.team.vehicles is not None:
         vs = []
         for k, vm in enumerate(sc.team.vehicles):
@@ -1054,7 +1091,7 @@ def build_scenario(sc: Scenario) -> BuiltScenario:
     with ctx.at("controller.cascaded", tuple(CascadedModel.model_fields)):
         cascaded = sc.controller.cascaded.build()
     with ctx.at("team.initial", tuple(InitialModel.model_fields)):
-        x0 = _initial_states(sc, ref, offsets, n, r0[0, 0, :3])
+        x0 = _initial_states(sc, ref, offsets, n, r0[:3])
     return BuiltScenario(sc, topo, offsets, ref, vehicles, x0, n, gains, cascaded)
 
 

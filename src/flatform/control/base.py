@@ -99,7 +99,10 @@ def gains_from_poles(poles: Any) -> tuple[float, ...]:
     poles : array_like, shape (n,)
         Desired closed-loop poles (rad/s), closed under conjugation, real part < 0.
     """
-    p = [complex(v) for v in np.asarray(poles, dtype=complex).reshape(-1)]
+    if isinstance(poles, (list, tuple)) and all(isinstance(v, (int, float, complex)) for v in poles):
+        p = [complex(v) for v in poles]  # plain numbers: no numpy round trip
+    else:
+        p = [complex(v) for v in np.asarray(poles, dtype=complex).reshape(-1)]
     if not p:
         raise ParameterError("poles is empty; give one pole per integrator of the chain")
     for k, v in enumerate(p):

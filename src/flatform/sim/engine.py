@@ -146,6 +146,33 @@ def _noise_std(sc: Scenario) -> np.ndarray:
     return np.repeat([s.position_noise_std, s.velocity_noise_std, s.angle_noise_std, s.rate_noise_std], 3)
 
 
+#: reference sample grids up to this size are memoized
+REFERENCE_CACHE_BYTES = 8 << 20
+_REF_GRIDS: dict[Any, np.ndarray] = {}
+
+
+def _reference_grid(ref: Any, n_steps: int, dt_ctrl: float) -> np.ndarray:
+    """(n_steps + 1, 6, 4) samples of ref at k dt_ctrl. Memoized (8 grids, each at most
+    REFERENCE_CACHE_BYTES) for flatform's own frozen reference classes, whose value is
+    their identity; a CSV reference (arrays, a file) or any other object is evaluated."""
+    t_bytes = (n_steps + 1) * 24 * 8
+    key = None
+    if type(ref).__module__ == "flatform.reference" and type(ref).__name__ != "CsvReference" and t_bytes <= REFERENCE_CACHE_BYTES:
+        try:
+            key = (ref, n_steps, dt_ctrl)
+            hit = _REF_GRIDS.get(key)
+        except TypeError:  # unhashable
+            key, hit = None, None
+        if hit is not None:
+            return hit
+    grid = ref.evaluate(np.arange(n_steps + 1) * dt_ctrl, order=5)
+    if key is not None:
+        if len(_REF_GRIDS) >= 8:
+            _REF_GRIDS.pop(next(iter(_REF_GRIDS)))
+        _REF_GRIDS[key] = grid
+    return grid
+
+
 def _observer_matrices(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
     """(Ad, Bd) of the scenario's observer at its control period (read-only arrays).
 
@@ -247,10 +274,13 @@ class Simulator:
 
     # ---------------------------------------------------------------------------------
     def _reference_samples(self) -> np.ndarray:
-        t = np.arange(self.n_steps + 1) * self.dt_ctrl
+        """(runs, k, 6, 4): derivatives 0..5 of each run's reference at the control times.
+
+        The kernels only read it. Memoized per (reference, timing) for runs that share
+        them (sweeps, Monte Carlo), see :func:`_reference_grid`."""
         if len(self.built) == 1:
-            return self.built[0].reference.evaluate(t, order=5)[None]  # (1, k, 6, 4), no copy
-        return np.stack([b.reference.evaluate(t, order=5) for b in self.built])  # (runs, k, 6, 4)
+            return _reference_grid(self.built[0].reference, self.n_steps, self.dt_ctrl)[None]  # no copy
+        return np.stack([_reference_grid(b.reference, self.n_steps, self.dt_ctrl) for b in self.built])
 
     def run(self) -> "Any":
         if self.backend == "numba":
@@ -515,7 +545,8 @@ class Simulator:
         meas_vel = sc.sensors.neighbor_velocity
         zconst = sc.formation.altitude_guidance == "constant"
         zd = _constant_altitude(b)
-        REF = self._reference_samples()[0]  # (k, 6, 4)
+        REF = self._reference_samples()[0].view()  # (k, 6, 4), possibly shared: read only here
+        REF.flags.writeable = False
         leader = b.topology.is_leader.astype(float)
         nnb = np.array([len(b.topology.neighbors(i)) for i in range(n)], dtype=float)
         denom = nnb + leader
