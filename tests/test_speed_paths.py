@@ -252,6 +252,6 @@ def test_reference_grid_memo_matches_a_fresh_evaluation():
     ref = _team(3).build().reference
     g = engine._reference_grid(ref, 50, 0.02)
     assert g is engine._reference_grid(ref, 50, 0.02)
-    assert np.array_equal(g, ref.evaluate(np.arange(51) * 0.02, order=5))
-    assert engine._reference_grid(ref, 50, 0.01).shape == (51, 6, 4)
+    assert np.array_equal(g, ref.evaluate(np.arange(51) * 0.02, order=4))
+    assert engine._reference_grid(ref, 50, 0.01).shape == (51, 5, 4)
     assert not np.array_equal(engine._reference_grid(ref, 50, 0.01), g)

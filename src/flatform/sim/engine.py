@@ -152,10 +152,10 @@ _REF_GRIDS: dict[Any, np.ndarray] = {}
 
 
 def _reference_grid(ref: Any, n_steps: int, dt_ctrl: float) -> np.ndarray:
-    """(n_steps + 1, 6, 4) samples of ref at k dt_ctrl. Memoized (8 grids, each at most
+    """(n_steps + 1, 5, 4) samples of ref (orders 0..4) at k dt_ctrl. Memoized (8 grids, each at most
     REFERENCE_CACHE_BYTES) for flatform's own frozen reference classes, whose value is
     their identity; a CSV reference (arrays, a file) or any other object is evaluated."""
-    t_bytes = (n_steps + 1) * 24 * 8
+    t_bytes = (n_steps + 1) * 20 * 8
     key = None
     if type(ref).__module__ == "flatform.reference" and type(ref).__name__ != "CsvReference" and t_bytes <= REFERENCE_CACHE_BYTES:
         try:
@@ -165,7 +165,7 @@ def _reference_grid(ref: Any, n_steps: int, dt_ctrl: float) -> np.ndarray:
             key, hit = None, None
         if hit is not None:
             return hit
-    grid = ref.evaluate(np.arange(n_steps + 1) * dt_ctrl, order=5)
+    grid = ref.evaluate(np.arange(n_steps + 1) * dt_ctrl, order=4)
     if key is not None:
         if len(_REF_GRIDS) >= 8:
             _REF_GRIDS.pop(next(iter(_REF_GRIDS)))
@@ -274,7 +274,8 @@ class Simulator:
 
     # ---------------------------------------------------------------------------------
     def _reference_samples(self) -> np.ndarray:
-        """(runs, k, 6, 4): derivatives 0..5 of each run's reference at the control times.
+        """(runs, k, 5, 4): derivatives 0..4 of each run's reference at the control times
+        (the guidance uses orders 0..1, the feedforward 1..4, the yaw 0..2).
 
         The kernels only read it. Memoized per (reference, timing) for runs that share
         them (sweeps, Monte Carlo), see :func:`_reference_grid`."""
@@ -545,7 +546,7 @@ class Simulator:
         meas_vel = sc.sensors.neighbor_velocity
         zconst = sc.formation.altitude_guidance == "constant"
         zd = _constant_altitude(b)
-        REF = self._reference_samples()[0].view()  # (k, 6, 4), possibly shared: read only here
+        REF = self._reference_samples()[0].view()  # (k, 5, 4), possibly shared: read only here
         REF.flags.writeable = False
         leader = b.topology.is_leader.astype(float)
         nnb = np.array([len(b.topology.neighbors(i)) for i in range(n)], dtype=float)
