@@ -4,6 +4,7 @@ record decimation, streaming to disk, the memory guard. No timing here (see benc
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import mpmath
 import numba
@@ -255,3 +256,35 @@ def test_reference_grid_memo_matches_a_fresh_evaluation():
     assert np.array_equal(g, ref.evaluate(np.arange(51) * 0.02, order=4))
     assert engine._reference_grid(ref, 50, 0.01).shape == (51, 5, 4)
     assert not np.array_equal(engine._reference_grid(ref, 50, 0.01), g)
+
+
+def test_kernel_cache_is_flushed_when_a_module_it_inlines_changes(tmp_path, monkeypatch):
+    """numba keys cache entries by a file's own stamp, not by what it calls: the kernels
+    keep a fingerprint of the sources they inline and empty their cache index on a change."""
+    import importlib.util
+    import sys
+
+    (tmp_path / "cached_mod.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef f(x):\n    return 2.0 * x\n")
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    spec = importlib.util.spec_from_file_location("cached_mod", tmp_path / "cached_mod.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["cached_mod"] = mod
+    try:
+        spec.loader.exec_module(mod)
+        assert mod.f(1.5) == 3.0  # compiled and saved
+        index = mod.f._cache._cache_file._load_index
+        assert index()
+        assert K.flush_if_dependencies_changed([mod.f], "aaa") is True  # no stamp yet: flush
+        assert not index()
+        assert mod.f(2) == 4.0 and index()  # a new signature: compiled and saved again
+        assert K.flush_if_dependencies_changed([mod.f], "aaa") is False  # unchanged: kept
+        assert index()
+        assert K.flush_if_dependencies_changed([mod.f], "bbb") is True  # a dependency changed
+        assert not index()
+        stamp = (tmp_path / "__pycache__" / K._STAMP_NAME).read_text().strip()
+        assert stamp == "bbb"
+    finally:
+        sys.modules.pop("cached_mod", None)
+    # the real kernels carry the fingerprint of the sources they inline
+    real = K.advance_serial._cache._cache_path
+    assert (Path(real) / K._STAMP_NAME).read_text().strip() == K.dependency_fingerprint()

@@ -775,3 +775,63 @@ def _named_copy(f, name):
 
 advance_serial = nb.njit(**_OPTS)(_named_copy(_advance_impl, "advance_serial"))
 advance_parallel = nb.njit(parallel=True, **_OPTS)(_named_copy(_advance_impl, "advance_parallel"))
+
+
+# ---- numba's cache and the modules these kernels call into ------------------------------
+#: the sources compiled into these kernels from other modules (the generated flat terms)
+_DEPENDENCIES = ("flatness.py", "_generated/flatness_terms.py")
+_STAMP_NAME = "flatform-kernels-dependencies.sha256"
+
+
+def dependency_fingerprint() -> str:
+    """sha256 of the other modules' sources that these kernels inline (``_DEPENDENCIES``)."""
+    import hashlib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for rel in _DEPENDENCIES:
+        try:
+            h.update((root / rel).read_bytes())
+        except OSError:
+            h.update(rel.encode())
+    return h.hexdigest()
+
+
+def flush_if_dependencies_changed(dispatchers=None, fingerprint: str | None = None) -> bool:
+    """Drop this module's cached kernels when a module they call into has changed.
+
+    numba keys a cache entry by the source file's stamp and the function's own bytecode,
+    not by the functions it calls: after ``tools/derive_flatness.py`` rewrites the flat
+    terms (or any edit of ``flatness.py``) without a change here, the old compiled kernels
+    would be loaded. So a fingerprint of those sources is kept next to the cache and, when
+    it differs (or is missing), the cache index of every kernel here is emptied (they
+    compile again once). Returns True if it flushed. Never raises: a read-only cache
+    directory just keeps numba's own behaviour.
+    """
+    from pathlib import Path
+
+    disps = dispatchers if dispatchers is not None else [
+        v for v in globals().values() if isinstance(v, nb.core.registry.CPUDispatcher) and v.py_func.__module__ == __name__
+        and type(getattr(v, "_cache", None)).__name__ == "FunctionCache"
+    ]
+    if not disps:
+        return False
+    fp = fingerprint if fingerprint is not None else dependency_fingerprint()
+    try:
+        stamp = Path(disps[0]._cache._cache_path) / _STAMP_NAME
+        old = stamp.read_text().strip() if stamp.exists() else None
+        if old == fp:
+            return False
+        for d in disps:
+            d._cache.flush()
+        tmp = stamp.with_name(stamp.name + f".{__import__('os').getpid()}.tmp")
+        tmp.write_text(fp + "\n")
+        tmp.replace(stamp)
+        return True
+    except OSError:
+        return False
+
+
+if _CACHE:
+    flush_if_dependencies_changed()
