@@ -155,8 +155,8 @@ def case_vs_rotorpy(quick: bool) -> dict:
     e2e, res = _best(lambda: flatform.simulate(sc, warn=False), reps)
     out["flatform_page_faults_per_call"] = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / reps
     # "fresh": every call a scenario of its own (radius, gains and observer bandwidths 1e-9
-    # apart), so nothing memoized by value (gains, observer matrices, reference and its
-    # samples) is reused: the cost of a sweep whose every run differs
+    # apart), so the gains, observer matrices, reference and its samples memoized by value
+    # are not reused (the vehicle preset is): the cost of a sweep whose every run differs
     fresh_scs = [sc.with_overrides({"reference.radius": RADIUS + 1e-9 * (k + 1), "controller.gains.bandwidth": 2.0 + 1e-9 * (k + 1),
                                     "observer.bandwidth": 8.0 + 1e-9 * (k + 1)}) for k in range(reps)]
     it = iter(fresh_scs)

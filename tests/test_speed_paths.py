@@ -288,3 +288,41 @@ def test_kernel_cache_is_flushed_when_a_module_it_inlines_changes(tmp_path, monk
     # the real kernels carry the fingerprint of the sources they inline
     real = K.advance_serial._cache._cache_path
     assert (Path(real) / K._STAMP_NAME).read_text().strip() == K.dependency_fingerprint()
+
+
+def test_reference_memo_keys_tell_true_one_and_one_point_zero_apart():
+    """A value that validation rejects must not hit the memo entry of an equal accepted one."""
+    from flatform.scenario import _reference_and_start
+
+    assert _reference_and_start({"kind": "circle", "radius": 1.0, "omega": 0.3})[0].radius == 1.0
+    with pytest.raises(Exception, match="bool"):
+        _reference_and_start({"kind": "circle", "radius": True, "omega": 0.3})
+    assert _reference_and_start({"kind": "ramped_circle", "radius": 1.0, "v_max": 0.5, "smooth_order": 6})
+    with pytest.raises(Exception, match="smooth_order"):
+        _reference_and_start({"kind": "ramped_circle", "radius": 1.0, "v_max": 0.5, "smooth_order": 6.0})
+
+
+def test_reference_grids_are_read_only_single_and_batch():
+    sc = _team(3)
+    assert not engine._reference_grid(sc.build().reference, 50, 0.02).flags.writeable
+    assert not Simulator(sc)._reference_samples().flags.writeable
+    assert not Simulator([sc, sc.with_overrides({"sim.seed": 9})])._reference_samples().flags.writeable
+
+
+def test_damaged_dependency_stamp_counts_as_changed(tmp_path):
+    import importlib.util
+    import sys
+
+    (tmp_path / "cached_mod2.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef f(x):\n    return x + 1.0\n")
+    spec = importlib.util.spec_from_file_location("cached_mod2", tmp_path / "cached_mod2.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["cached_mod2"] = mod
+    try:
+        spec.loader.exec_module(mod)
+        assert mod.f(1.0) == 2.0
+        stamp = Path(mod.f._cache._cache_path) / K._STAMP_NAME
+        stamp.write_bytes(b"\xff\xfe")
+        assert K.flush_if_dependencies_changed([mod.f], "ccc") is True
+        assert stamp.read_text().strip() == "ccc"
+    finally:
+        sys.modules.pop("cached_mod2", None)

@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import threading
 from typing import Annotated, Any, Iterator, Literal, Union, get_args, get_origin
 
 import numpy as np
@@ -1026,12 +1027,14 @@ class _Section:
 
 
 def _frozen_key(v: Any) -> Any:
-    """A hashable copy of a model dump (lists become tuples)."""
+    """A hashable copy of a model dump that tells values apart exactly as validation does:
+    lists become tuples and every leaf is tagged with its type and repr (so True, 1 and 1.0,
+    or 0.0 and -0.0, are different keys; the first two pass or fail validation apart)."""
     if isinstance(v, dict):
-        return tuple((k, _frozen_key(x)) for k, x in v.items())
+        return ("dict",) + tuple((k, _frozen_key(x)) for k, x in v.items())
     if isinstance(v, (list, tuple)):
-        return tuple(_frozen_key(x) for x in v)
-    return v
+        return (type(v).__name__,) + tuple(_frozen_key(x) for x in v)
+    return (type(v).__name__, repr(v))
 
 
 def _reference_and_start(d: dict[str, Any]) -> tuple[Reference, np.ndarray]:
@@ -1041,19 +1044,19 @@ def _reference_and_start(d: dict[str, Any]) -> tuple[Reference, np.ndarray]:
     if d.get("kind") == "csv":
         return _build_reference(d)
     key = _frozen_key(d)
-    try:
+    with _REFERENCE_LOCK:
         hit = _REFERENCE_CACHE.get(key)
-    except TypeError:  # an unhashable value
-        return _build_reference(d)
     if hit is None:
         hit = _build_reference(d)
-        if len(_REFERENCE_CACHE) >= 64:
-            _REFERENCE_CACHE.pop(next(iter(_REFERENCE_CACHE)))
-        _REFERENCE_CACHE[key] = hit
+        with _REFERENCE_LOCK:
+            while len(_REFERENCE_CACHE) >= 64:  # oldest first
+                _REFERENCE_CACHE.pop(next(iter(_REFERENCE_CACHE)))
+            _REFERENCE_CACHE[key] = hit
     return hit
 
 
 _REFERENCE_CACHE: dict[Any, tuple[Reference, np.ndarray]] = {}
+_REFERENCE_LOCK = threading.Lock()
 
 
 def _build_reference(d: dict[str, Any]) -> tuple[Reference, np.ndarray]:

@@ -171,7 +171,10 @@ class QuadrotorParams:
             0.043 m, k_eta = 2.3e-8 N/(rad/s)^2, rotor speed <= 2500 rad/s, so 4 x 0.14375
             = 0.575 N of thrust; k_m = 7.8e-10 N m/(rad/s)^2), for cross-checks.
         """
-        return _preset(cls, name)
+        try:
+            return _preset(cls, name)
+        except TypeError:  # an unhashable name: the uncached path gives the usual error
+            return cls._preset(name)
 
     @classmethod
     def _preset(cls, name: str) -> "QuadrotorParams":

@@ -109,7 +109,8 @@ def gains_from_poles(poles: Any) -> tuple[float, ...]:
         if not cmath.isfinite(v) or v.real >= 0:
             raise ParameterError(f"poles[{k}] = {v} must be finite with negative real part")
     # prod(s - p_i), highest power first (numpy.poly's convention), in plain Python: for
-    # the 2-5 poles of a chain this is ~20x cheaper than numpy.poly (tested equal to it)
+    # the 2-5 poles of a chain this is ~20x cheaper than numpy.poly (bit for bit equal for
+    # real poles, within an ulp for complex ones: tested)
     c = [1.0 + 0.0j]
     for z in p:
         c = [a - z * b for a, b in zip(c + [0.0], [0.0] + c)]

@@ -266,10 +266,11 @@ def _rk4_block(B, dt, nsub, nl):
 # (a function of its own, not inlined into the kernels), so a run keeps the same bits
 # alone or in a batch, serial or parallel.
 @nb.njit(inline="always", **_OPTS)
-def _rhs_scalar(s, u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g):
+def _rhs_scalar(s, u0, u1, u2, u3, mg, im, ixx, iyy, izz, iixx, iiyy, iizz):
     """Eq. (3): x_dot for one agent, libm sin/cos; s and the result are 12-tuples.
 
-    im, iixx, iiyy, iizz: 1/m, 1/Ixx, 1/Iyy, 1/Izz."""
+    mg: m g, computed once outside (so no multiply-add can fuse it and break the exact
+    zero at hover); im, iixx, iiyy, iizz: 1/m, 1/Ixx, 1/Iyy, 1/Izz."""
     fi, th, ps, fd, td, pd = s[6], s[7], s[8], s[9], s[10], s[11]
     sf, cf = math.sin(fi), math.cos(fi)
     st, ct = math.sin(th), math.cos(th)
@@ -278,7 +279,7 @@ def _rhs_scalar(s, u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g):
     f = u0 * im
     a0 = (sp * sf + cp * cf * st) * f  # R e3 F / m  (eq. 5)
     a1 = (cf * sp * st - cp * sf) * f
-    a2 = (ct * cf * u0 - m * g) * im  # exact zero at hover
+    a2 = (ct * cf * u0 - mg) * im  # exact zero at hover (u0 = m g, phi = theta = 0)
     p = fd - st * pd  # eq. (6)
     q = cf * td + ct * sf * pd
     r = -sf * td + ct * cf * pd
@@ -318,13 +319,14 @@ def _rk4_scalar(X, U, i, m, ixx, iyy, izz, g, dt, nsub):
     h2 = 0.5 * dt
     h6 = dt / 6.0
     im, iixx, iiyy, iizz = 1.0 / m, 1.0 / ixx, 1.0 / iyy, 1.0 / izz
+    mg = m * g
     u0, u1, u2, u3 = U[i, 0], U[i, 1], U[i, 2], U[i, 3]
     s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6], X[i, 7], X[i, 8], X[i, 9], X[i, 10], X[i, 11])
     for _ in range(nsub):
-        k1 = _rhs_scalar(s, u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
-        k2 = _rhs_scalar(_axpy12(s, h2, k1), u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
-        k3 = _rhs_scalar(_axpy12(s, h2, k2), u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
-        k4 = _rhs_scalar(_axpy12(s, dt, k3), u0, u1, u2, u3, m, im, ixx, iyy, izz, iixx, iiyy, iizz, g)
+        k1 = _rhs_scalar(s, u0, u1, u2, u3, mg, im, ixx, iyy, izz, iixx, iiyy, iizz)
+        k2 = _rhs_scalar(_axpy12(s, h2, k1), u0, u1, u2, u3, mg, im, ixx, iyy, izz, iixx, iiyy, iizz)
+        k3 = _rhs_scalar(_axpy12(s, h2, k2), u0, u1, u2, u3, mg, im, ixx, iyy, izz, iixx, iiyy, iizz)
+        k4 = _rhs_scalar(_axpy12(s, dt, k3), u0, u1, u2, u3, mg, im, ixx, iyy, izz, iixx, iiyy, iizz)
         s = _rk4_combine(s, h6, k1, k2, k3, k4)
     for j in range(12):
         X[i, j] = s[j]
@@ -807,7 +809,10 @@ def flush_if_dependencies_changed(dispatchers=None, fingerprint: str | None = No
     would be loaded. So a fingerprint of those sources is kept next to the cache and, when
     it differs (or is missing), the cache index of every kernel here is emptied (they
     compile again once). Returns True if it flushed. Never raises: a read-only cache
-    directory just keeps numba's own behaviour.
+    directory, a damaged stamp or a change of numba's internals just keeps numba's own
+    behaviour. Not closed: a process that imported the old sources before a change and
+    compiles after another process has flushed can still save a stale kernel; clear the
+    cache by hand (``__pycache__/*.nbi``) if that ever matters.
     """
     from pathlib import Path
 
@@ -820,7 +825,10 @@ def flush_if_dependencies_changed(dispatchers=None, fingerprint: str | None = No
     fp = fingerprint if fingerprint is not None else dependency_fingerprint()
     try:
         stamp = Path(disps[0]._cache._cache_path) / _STAMP_NAME
-        old = stamp.read_text().strip() if stamp.exists() else None
+        try:
+            old = stamp.read_text(encoding="ascii").strip()
+        except (OSError, ValueError):  # missing or damaged: treated as changed
+            old = None
         if old == fp:
             return False
         for d in disps:
@@ -829,7 +837,7 @@ def flush_if_dependencies_changed(dispatchers=None, fingerprint: str | None = No
         tmp.write_text(fp + "\n")
         tmp.replace(stamp)
         return True
-    except OSError:
+    except Exception:  # noqa: BLE001 - a cache problem must never stop the import
         return False
 
 

@@ -15,6 +15,7 @@ import enum
 import functools
 import math
 import sys
+import threading
 import time as _time
 import types
 import warnings
@@ -146,30 +147,35 @@ def _noise_std(sc: Scenario) -> np.ndarray:
     return np.repeat([s.position_noise_std, s.velocity_noise_std, s.angle_noise_std, s.rate_noise_std], 3)
 
 
-#: reference sample grids up to this size are memoized
-REFERENCE_CACHE_BYTES = 8 << 20
+#: reference sample grids up to this size are memoized (8 of them at most)
+REFERENCE_CACHE_BYTES = 2 << 20
 _REF_GRIDS: dict[Any, np.ndarray] = {}
+_REF_LOCK = threading.Lock()
 
 
 def _reference_grid(ref: Any, n_steps: int, dt_ctrl: float) -> np.ndarray:
-    """(n_steps + 1, 5, 4) samples of ref (orders 0..4) at k dt_ctrl. Memoized (8 grids, each at most
-    REFERENCE_CACHE_BYTES) for flatform's own frozen reference classes, whose value is
-    their identity; a CSV reference (arrays, a file) or any other object is evaluated."""
+    """(n_steps + 1, 5, 4) samples of ref (orders 0..4) at k dt_ctrl, read only. Memoized
+    (8 grids, each at most REFERENCE_CACHE_BYTES) for flatform's own frozen reference
+    classes, whose value is their identity; a CSV reference (arrays, a file) or any other
+    object is evaluated each time."""
     t_bytes = (n_steps + 1) * 20 * 8
     key = None
     if type(ref).__module__ == "flatform.reference" and type(ref).__name__ != "CsvReference" and t_bytes <= REFERENCE_CACHE_BYTES:
         try:
             key = (ref, n_steps, dt_ctrl)
-            hit = _REF_GRIDS.get(key)
+            with _REF_LOCK:
+                hit = _REF_GRIDS.get(key)
         except TypeError:  # unhashable
             key, hit = None, None
         if hit is not None:
             return hit
     grid = ref.evaluate(np.arange(n_steps + 1) * dt_ctrl, order=4)
+    grid.setflags(write=False)  # shared when memoized, and one array type for the kernels
     if key is not None:
-        if len(_REF_GRIDS) >= 8:
-            _REF_GRIDS.pop(next(iter(_REF_GRIDS)))
-        _REF_GRIDS[key] = grid
+        with _REF_LOCK:
+            while len(_REF_GRIDS) >= 8:  # oldest first
+                _REF_GRIDS.pop(next(iter(_REF_GRIDS)))
+            _REF_GRIDS[key] = grid
     return grid
 
 
@@ -280,8 +286,10 @@ class Simulator:
         The kernels only read it. Memoized per (reference, timing) for runs that share
         them (sweeps, Monte Carlo), see :func:`_reference_grid`."""
         if len(self.built) == 1:
-            return _reference_grid(self.built[0].reference, self.n_steps, self.dt_ctrl)[None]  # no copy
-        return np.stack([_reference_grid(b.reference, self.n_steps, self.dt_ctrl) for b in self.built])
+            return _reference_grid(self.built[0].reference, self.n_steps, self.dt_ctrl)[None]  # no copy, read only
+        out = np.stack([_reference_grid(b.reference, self.n_steps, self.dt_ctrl) for b in self.built])
+        out.setflags(write=False)  # always read only: one numba specialization of the kernels
+        return out
 
     def run(self) -> "Any":
         if self.backend == "numba":
