@@ -57,14 +57,20 @@ def _settle() -> None:
     gc.freeze()
 
 
+_LAST_SAMPLES: list[float] = []
+
+
 def _best(fn, repeats: int):
-    """(best wall seconds, result of the best call) of ``repeats`` calls."""
+    """(best wall seconds, result of the best call) of ``repeats`` calls; all the wall
+    times are left in ``_LAST_SAMPLES``."""
     _settle()
     best, out = math.inf, None
+    _LAST_SAMPLES.clear()
     for _ in range(max(1, repeats)):
         t0 = time.perf_counter()
         r = fn()
         d = time.perf_counter() - t0
+        _LAST_SAMPLES.append(d)
         if d < best:
             best, out = d, r
     return best, out
@@ -151,9 +157,14 @@ def case_vs_rotorpy(quick: bool) -> dict:
     flatform.simulate(sc, warn=False)
     out["flatform_first_call_s"] = time.perf_counter() - t0  # compile or cache load + run
     reps = 5 if quick else 20
-    f0 = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    r0, w0 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
     e2e, res = _best(lambda: flatform.simulate(sc, warn=False), reps)
-    out["flatform_page_faults_per_call"] = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f0) / reps
+    r1, w1 = resource.getrusage(resource.RUSAGE_SELF), time.perf_counter()
+    out["flatform_e2e_samples_s"] = list(_LAST_SAMPLES)
+    out["flatform_page_faults_per_call"] = (r1.ru_minflt - r0.ru_minflt) / reps
+    # CPU time of this process (all its threads) over wall time while timing: above 1, a
+    # thread of ours (a BLAS or numba pool spinning) ran on the other core meanwhile
+    out["flatform_cpu_over_wall"] = ((r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime)) / (w1 - w0)
     # "fresh": every call a scenario of its own (radius, gains and observer bandwidths 1e-9
     # apart), so the gains, observer matrices, reference and its samples memoized by value
     # are not reused (the vehicle preset is): the cost of a sweep whose every run differs
@@ -193,6 +204,38 @@ def case_vs_rotorpy(quick: bool) -> dict:
     out["ratio"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_s_per_agent_s"]
     out["ratio_kernel"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_kernel_s_per_agent_s"]
     out["ratio_fresh"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_fresh_s_per_agent_s"]
+    return out
+
+
+#: child processes of the vs-rotorpy case (full run; --quick: 2)
+VS_ROTORPY_PROCESSES = 3
+
+
+def case_vs_rotorpy_processes(quick: bool) -> dict:
+    """The vs-rotorpy child in several fresh processes; each number is the best process.
+
+    On the development VM a process now and then starts in a slow state that lasts for
+    its life (the whole process is slower, the compiled kernel included; see the Caveats
+    of benchmarks/README.md), so one process can understate either tool. Both tools get
+    the same treatment: each child times both, the best of the processes is reported for
+    each, and every process's numbers are kept under ``processes``."""
+    runs = [_child("vs-rotorpy", quick) for _ in range(2 if quick else VS_ROTORPY_PROCESSES)]
+    ok = [r for r in runs if "error" not in r]
+    if not ok:
+        return runs[0]
+    out = dict(min(ok, key=lambda r: r["flatform_s_per_agent_s"]))  # its details (errors, samples, ...)
+    keys = ("flatform_s_per_agent_s", "flatform_fresh_s_per_agent_s", "flatform_kernel_s_per_agent_s", "rotorpy_s_per_vehicle_s")
+    for k in keys:
+        vals = [r[k] for r in ok if r.get(k) is not None]
+        out[k] = min(vals) if vals else None
+    out["flatform_ns_per_agent_step_kernel"] = out["flatform_kernel_s_per_agent_s"] * T_FINAL * 1e9 / round(T_FINAL / 0.001)
+    rp = out["rotorpy_s_per_vehicle_s"]
+    if rp is not None:
+        out["ratio"] = rp / out["flatform_s_per_agent_s"]
+        out["ratio_fresh"] = rp / out["flatform_fresh_s_per_agent_s"]
+        out["ratio_kernel"] = rp / out["flatform_kernel_s_per_agent_s"]
+    out["processes"] = [{k: r.get(k) for k in keys + ("ratio", "flatform_cpu_over_wall", "flatform_page_faults_per_call", "others_cpu_cores")} for r in runs]
+    out["others_cpu_cores"] = max(r.get("others_cpu_cores", 0.0) for r in ok)
     return out
 
 
@@ -526,7 +569,10 @@ def report(res: dict) -> list[str]:
             else:
                 L.append(f"vs-rotorpy        RotorPy {v.get('rotorpy_version')} {_f(v['rotorpy_s_per_vehicle_s'])} s/vehicle-s "
                          f"(sim_rate {v.get('rotorpy_sim_rate_hz')} Hz, rms error {_f(v.get('rotorpy_rms_tracking_error_m'))} m)")
-                goals.append(("vs-rotorpy: flatform >= 1,000x cheaper (end to end)", v["ratio"] >= 1000, f"ratio {v['ratio']:.0f}x end to end ({v['ratio_fresh']:.0f}x with a new scenario each call), {v['ratio_kernel']:.0f}x kernel only"))
+                for j, pr in enumerate(v.get("processes", [])):
+                    L.append(f"vs-rotorpy        process {j + 1}: flatform {_f(pr.get('flatform_s_per_agent_s'))} end to end, {_f(pr.get('flatform_kernel_s_per_agent_s'))} kernel; "
+                             f"RotorPy {_f(pr.get('rotorpy_s_per_vehicle_s'))}; ratio {_f(pr.get('ratio'), '{:.0f}')}x")
+                goals.append(("vs-rotorpy: flatform >= 1,000x cheaper (end to end)", v["ratio"] >= 1000, f"ratio {v['ratio']:.0f}x end to end ({v['ratio_fresh']:.0f}x with a new scenario each call), {v['ratio_kernel']:.0f}x kernel only; best of {len(v.get('processes', [])) or 1} processes each"))
     if "paper-simulation" in res:
         v = res["paper-simulation"]
         for label in ("cold_cache", "warm_cache"):
@@ -620,7 +666,7 @@ def main(argv: list[str] | None = None) -> int:
     for case in a.case or CASES:
         tc = time.perf_counter()
         if case == "vs-rotorpy":
-            res[case] = _child("vs-rotorpy", a.quick)
+            res[case] = case_vs_rotorpy_processes(a.quick)
         elif case == "paper-simulation":
             res[case] = case_paper_simulation(a.quick)
         elif case == "scaling":
