@@ -26,11 +26,14 @@ same polynomial for the others, so this too is per-lane deterministic.
 
 Runs of fewer than ``LANE_QUANTUM`` (4) agents take the latency path instead: agent by
 agent with libm (a block would compute mostly padding, and one agent's RK4 stages are a
-dependency chain where libm's shorter latency wins). The choice is made by the agents per
-run, so a run has the same bits alone or in a batch.
+dependency chain where libm's shorter latency wins), the state in registers, reciprocals
+for the divisions and fused multiply-adds allowed (see ``_rk4_scalar``). The choice is
+made by the agents per run, so a run has the same bits alone or in a batch.
 
 Control (once per control period) runs agent by agent, allocation-free (scratch rows per
-agent), because guidance gathers neighbours through the CSR graph.
+agent), because guidance gathers neighbours through the CSR graph. It computes sin and cos
+of each measured angle once and shares them between eqs. (10), (14)-(15) (the generated
+``flat_terms_sc``) and (12).
 
 Everything agent i's controller reads is gathered in :func:`_control_agent` from: its own
 measured state, its neighbours' measured positions (and velocities when ``P_MEASVEL``), and
