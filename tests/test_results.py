@@ -80,3 +80,61 @@ def test_simulated_run_metrics_are_consistent(res):
     assert set(m["inter_distance"]) == {"0-1", "0-3", "1-2", "2-3"}
     assert m["inter_distance"]["0-1"]["desired_m"] == pytest.approx(2.0)
     assert compute_metrics(res.dataset) == m
+
+
+# ---- the lag metric's cost: lattice + correlation path vs evaluating every pair ----------
+def _lag_case(kind: str):
+    from flatform.reference import reference_from_dict
+
+    rng = np.random.default_rng(3)
+    t = 10.0 + np.arange(1500) * 0.02
+    refs = {
+        "circle": {"kind": "circle", "radius": 2.0, "omega": 0.5},
+        "lemniscate": {"kind": "lemniscate", "a": 1.5, "omega": 0.4},
+        "hover": {"kind": "hover", "position": [1.0, 2.0, 1.0]},
+        "ramped": {"kind": "ramped_circle", "radius": 1.5, "v_max": 0.8},
+    }
+    ref = reference_from_dict(refs[kind])
+    true = ref.evaluate(t - 1.3, order=0)[:, 0, :2]
+    p = np.stack([true + rng.normal(0, 0.01, true.shape), true * 1.05, ref.evaluate(t, order=0)[:, 0, :2]], axis=1)  # (nt, 3, 2)
+    return ref, t, p
+
+
+@pytest.mark.parametrize("kind", ["circle", "lemniscate", "hover", "ramped"])
+def test_lag_cost_fast_path_equals_direct_evaluation(kind):
+    from flatform.results import LAG_SHIFTS, lag_costs
+
+    ref, t, p = _lag_case(kind)
+    fast = lag_costs(ref, t, p, LAG_SHIFTS)
+    direct = lag_costs(ref, t, p, LAG_SHIFTS, direct=True)
+    assert fast.shape == direct.shape == (3, LAG_SHIFTS.size)
+    scale = max(1e-12, float(np.max(np.abs(direct))))
+    assert np.max(np.abs(fast - direct)) <= 1e-9 * scale
+
+
+def test_lag_cost_takes_the_direct_path_for_irregular_samples():
+    from flatform.results import LAG_SHIFTS, lag_costs
+
+    ref, t, p = _lag_case("circle")
+    t2 = t.copy()
+    t2[-1] += 0.007  # an irregular last sample (a run that ended between records)
+    a = lag_costs(ref, t2, p, LAG_SHIFTS)
+    b = lag_costs(ref, t2, p, LAG_SHIFTS, direct=True)
+    assert np.array_equal(a, b)
+    every_other = lag_costs(ref, t[::2], p[::2], LAG_SHIFTS)  # h = 0.04 does not divide 0.02
+    assert np.array_equal(every_other, lag_costs(ref, t[::2], p[::2], LAG_SHIFTS, direct=True))
+
+
+def test_lag_metric_unchanged_on_simulated_runs(res):
+    """The metric's choice of shift is the same with either cost path on a simulated run."""
+    import flatform.results as R
+
+    m_fast = res.metrics()
+    orig = R.lag_costs
+    try:
+        R.lag_costs = lambda *a, **k: orig(*a, direct=True)
+        m_direct = res.metrics()
+    finally:
+        R.lag_costs = orig
+    assert m_fast["lag_s"] == m_direct["lag_s"]
+    assert [m_fast["per_agent"][k]["lag_s"] for k in m_fast["per_agent"]] == [m_direct["per_agent"][k]["lag_s"] for k in m_direct["per_agent"]]

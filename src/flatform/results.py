@@ -298,6 +298,68 @@ def _max(a: np.ndarray) -> float:
     return float(np.max(np.abs(a))) if a.size else math.nan
 
 
+#: time shifts tau (s) searched by the ``lag_s`` metric
+LAG_SHIFTS = np.arange(0.0, 10.0 + 1e-9, 0.02)
+
+
+def lag_costs(ref: Any, t: np.ndarray, p: np.ndarray, taus: np.ndarray, direct: bool = False) -> np.ndarray:
+    """c[i, k] = mean over t of ||p_i(t) - r_xy(t - taus[k])||^2, the cost of the ``lag_s`` metric.
+
+    Parameters
+    ----------
+    ref : Reference
+    t : ndarray, shape (nt,)
+        Sample times, s.
+    p : ndarray, shape (nt, n, 2)
+        Each agent's planar position minus its offset d_i0, m.
+    taus : ndarray, shape (ntau,)
+        Shifts, s.
+    direct : bool
+        Force the direct evaluation (the reference path of the tests).
+
+    Returns
+    -------
+    ndarray, shape (n, ntau)
+
+    When the samples are uniform with a spacing h that divides the shift step (the usual
+    case: records every control period), every t_j - tau_k lies on one lattice of step h,
+    so the reference is evaluated on that lattice only (nt + ntau m points instead of
+    nt ntau), and c = mean ||p||^2 - 2 mean p . r(t - tau) + mean ||r(t - tau)||^2 with the
+    middle term as cross-correlations (FFT) and the last as sliding sums: ~100x cheaper for
+    a 100 s run. Otherwise (gaps, an irregular last sample) it evaluates every pair.
+    """
+    nt, n = p.shape[0], p.shape[1]
+    ntau = taus.shape[0]
+    lattice = None
+    if not direct and nt >= 2 and ntau >= 2:
+        h = (t[-1] - t[0]) / (nt - 1)
+        step = (taus[-1] - taus[0]) / (ntau - 1)
+        m = round(step / h) if h > 0 else 0
+        if (m >= 1 and abs(step - m * h) <= 1e-9 * step and abs(taus[0]) <= 1e-12
+                and np.allclose(np.diff(t), h, rtol=0.0, atol=1e-9 * max(h, 1e-300))
+                and np.allclose(np.diff(taus), step, rtol=0.0, atol=1e-9 * step)):
+            lattice = (h, m)
+    if lattice is None:
+        shifted = ref.evaluate(t[None, :] - taus[:, None], order=0)[..., 0, :2]  # (ntau, nt, 2)
+        return np.stack([np.mean(np.sum((p[None, :, i] - shifted) ** 2, axis=-1), axis=-1) for i in range(n)])
+    from scipy.signal import correlate
+
+    h, m = lattice
+    nl = nt + m * (ntau - 1)  # lattice points t_0 - m (ntau - 1) h ... t_{nt-1}
+    lat_t = t[0] + (np.arange(nl) - m * (ntau - 1)) * h
+    R = ref.evaluate(lat_t, order=0)[:, 0, :2]  # (nl, 2)
+    w0 = m * (ntau - 1) - m * np.arange(ntau)  # window start of shift k: samples w0 .. w0 + nt - 1
+    rr = np.sum(R**2, axis=-1)
+    cs = np.concatenate([[0.0], np.cumsum(rr)])
+    term_r = (cs[w0 + nt] - cs[w0]) / nt  # mean ||r(t - tau_k)||^2
+    out = np.empty((n, ntau))
+    for i in range(n):
+        pi = p[:, i, :]
+        cross = sum(correlate(R[:, d], pi[:, d], mode="valid", method="auto") for d in range(2))  # (nl - nt + 1,)
+        out[i] = np.mean(np.sum(pi**2, axis=-1)) - 2.0 * cross[w0] / nt + term_r
+    return out
+
+
 def compute_metrics(ds: xr.Dataset, settle_time: float | None = None) -> dict[str, Any]:
     """Metrics of one run.
 
@@ -369,17 +431,15 @@ def compute_metrics(ds: xr.Dataset, settle_time: float | None = None) -> dict[st
     ref = reference_from_dict(sc["reference"])
     lags = []
     ta = t[after]
-    taus = np.arange(0.0, 10.0 + 1e-9, 0.02)
     if ta.size > 10:
-        shifted = ref.evaluate((ta[None, :] - taus[:, None]), order=0)[..., 0, :3]  # (ntau, nt, 3)
+        cost = lag_costs(ref, ta, X[after][:, :, 0:2] - off[None, :, 0:2], LAG_SHIFTS)  # (n, ntau)
         for i in range(n):
-            pos = X[after, i, 0:2]
-            d = np.mean(np.sum((pos[None] - (shifted[..., :2] + off[i, :2])) ** 2, axis=-1), axis=-1)
+            d = cost[i]
             # a periodic reference has several equally good shifts: among the local minima
             # within 5 % of the cost range of the best one, take the smallest shift
             loc = [k for k in range(len(d)) if (k == 0 or d[k] <= d[k - 1]) and (k == len(d) - 1 or d[k] <= d[k + 1])]
             tol = d.min() + 0.05 * (d.max() - d.min()) + 1e-12
-            lags.append(float(taus[min(k for k in loc if d[k] <= tol)]))
+            lags.append(float(LAG_SHIFTS[min(k for k in loc if d[k] <= tol)]))
     out["lag_s"] = float(np.mean(lags)) if lags else math.nan
     # saturation
     U = ds["inputs"].values
