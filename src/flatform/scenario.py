@@ -33,9 +33,10 @@ paper's own Table 2 is one, NOTES item 15), and ``load_scenario`` / the CLI warn
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
 import math
 import re
-import threading
 from typing import Annotated, Any, Iterator, Literal, Union, get_args, get_origin
 
 import numpy as np
@@ -1026,37 +1027,23 @@ class _Section:
         return False
 
 
-def _frozen_key(v: Any) -> Any:
-    """A hashable copy of a model dump that tells values apart exactly as validation does:
-    lists become tuples and every leaf is tagged with its type and repr (so True, 1 and 1.0,
-    or 0.0 and -0.0, are different keys; the first two pass or fail validation apart)."""
-    if isinstance(v, dict):
-        return ("dict",) + tuple((k, _frozen_key(x)) for k, x in v.items())
-    if isinstance(v, (list, tuple)):
-        return (type(v).__name__,) + tuple(_frozen_key(x) for x in v)
-    return (type(v).__name__, repr(v))
-
-
 def _reference_and_start(d: dict[str, Any]) -> tuple[Reference, np.ndarray]:
     """The reference of a ``reference`` section and r(0) = [X, Y, Z, psi] at t = 0 (checked
     finite). Memoized by the section's values (references are frozen), except ``csv``,
-    whose file may change between runs."""
+    whose file may change between runs. The key is the section as JSON, which tells True,
+    1 and 1.0 (and 0.0 and -0.0) apart exactly as validation does."""
     if d.get("kind") == "csv":
         return _build_reference(d)
-    key = _frozen_key(d)
-    with _REFERENCE_LOCK:
-        hit = _REFERENCE_CACHE.get(key)
-    if hit is None:
-        hit = _build_reference(d)
-        with _REFERENCE_LOCK:
-            while len(_REFERENCE_CACHE) >= 64:  # oldest first
-                _REFERENCE_CACHE.pop(next(iter(_REFERENCE_CACHE)))
-            _REFERENCE_CACHE[key] = hit
-    return hit
+    try:
+        key = json.dumps(d, sort_keys=True, allow_nan=False)
+    except (TypeError, ValueError):  # not JSON: not memoized
+        return _build_reference(d)
+    return _reference_from_json(key)
 
 
-_REFERENCE_CACHE: dict[Any, tuple[Reference, np.ndarray]] = {}
-_REFERENCE_LOCK = threading.Lock()
+@functools.lru_cache(maxsize=64)
+def _reference_from_json(key: str) -> tuple[Reference, np.ndarray]:
+    return _build_reference(json.loads(key))
 
 
 def _build_reference(d: dict[str, Any]) -> tuple[Reference, np.ndarray]:

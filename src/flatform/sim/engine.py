@@ -15,9 +15,7 @@ import enum
 import functools
 import math
 import sys
-import threading
 import time as _time
-import types
 import warnings
 from typing import Any, Callable, Sequence
 
@@ -62,7 +60,11 @@ _FF = {"none": K.FF_NONE, "observer": K.FF_OBSERVER, "observer-saturated": K.FF_
 
 def observer_gain(sc: Scenario) -> np.ndarray:
     """Observer gain L (5, m) of a scenario's ``observer`` section."""
-    o = sc.observer
+    return observer_gain_of(sc.observer)
+
+
+def observer_gain_of(o: Any) -> np.ndarray:
+    """Observer gain L (5, m) of an ``observer`` section (an ObserverModel)."""
     try:
         if o.gains == "paper":
             if o.measured != "position-velocity":
@@ -149,8 +151,6 @@ def _noise_std(sc: Scenario) -> np.ndarray:
 
 #: reference sample grids up to this size are memoized (8 of them at most)
 REFERENCE_CACHE_BYTES = 2 << 20
-_REF_GRIDS: dict[Any, np.ndarray] = {}
-_REF_LOCK = threading.Lock()
 
 
 def _reference_grid(ref: Any, n_steps: int, dt_ctrl: float) -> np.ndarray:
@@ -158,48 +158,42 @@ def _reference_grid(ref: Any, n_steps: int, dt_ctrl: float) -> np.ndarray:
     (8 grids, each at most REFERENCE_CACHE_BYTES) for flatform's own frozen reference
     classes, whose value is their identity; a CSV reference (arrays, a file) or any other
     object is evaluated each time."""
-    t_bytes = (n_steps + 1) * 20 * 8
-    key = None
-    if type(ref).__module__ == "flatform.reference" and type(ref).__name__ != "CsvReference" and t_bytes <= REFERENCE_CACHE_BYTES:
+    if (type(ref).__module__ == "flatform.reference" and type(ref).__name__ != "CsvReference"
+            and (n_steps + 1) * 20 * 8 <= REFERENCE_CACHE_BYTES):
         try:
-            key = (ref, n_steps, dt_ctrl)
-            with _REF_LOCK:
-                hit = _REF_GRIDS.get(key)
+            return _reference_grid_cached(ref, n_steps, dt_ctrl)
         except TypeError:  # unhashable
-            key, hit = None, None
-        if hit is not None:
-            return hit
+            pass
+    return _evaluate_grid(ref, n_steps, dt_ctrl)
+
+
+def _evaluate_grid(ref: Any, n_steps: int, dt_ctrl: float) -> np.ndarray:
     grid = ref.evaluate(np.arange(n_steps + 1) * dt_ctrl, order=4)
     grid.setflags(write=False)  # shared when memoized, and one array type for the kernels
-    if key is not None:
-        with _REF_LOCK:
-            while len(_REF_GRIDS) >= 8:  # oldest first
-                _REF_GRIDS.pop(next(iter(_REF_GRIDS)))
-            _REF_GRIDS[key] = grid
     return grid
 
 
+_reference_grid_cached = functools.lru_cache(maxsize=8)(_evaluate_grid)
+
+
 def _observer_matrices(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """(Ad, Bd) of the scenario's observer at its control period (read-only arrays).
-
-    The common designs (``gains`` = "bandwidth" or "paper") are memoized by their numbers."""
-    o = sc.observer
-    if o.gains in ("bandwidth", "paper"):
-        try:
-            return _observer_matrices_cached(o.gains, o.bandwidth, o.measured, sc.sim.control_period, o.discretization)
-        except TypeError:  # unhashable: not memoized
-            pass
-    Ad, Bd = obs.discretize(observer_gain(sc), o.measured, sc.sim.control_period, o.discretization)
-    return Ad, Bd
+    """(Ad, Bd) of the scenario's observer at its control period (read-only arrays),
+    memoized by the ``observer`` section's values (a frozen model; sections holding
+    lists of poles or gains are not hashable and are computed each time)."""
+    try:
+        return _observer_matrices_cached(sc.observer, sc.sim.control_period)
+    except TypeError:  # unhashable section
+        return _observer_matrices_of(sc.observer, sc.sim.control_period)
 
 
-@functools.lru_cache(maxsize=256)
-def _observer_matrices_cached(gains: str, bandwidth: Any, measured: str, dt: float, method: str) -> tuple[np.ndarray, np.ndarray]:
-    o = types.SimpleNamespace(observer=types.SimpleNamespace(gains=gains, bandwidth=bandwidth, measured=measured, poles=None, L=None))
-    Ad, Bd = obs.discretize(observer_gain(o), measured, dt, method)  # type: ignore[arg-type]
+def _observer_matrices_of(o: Any, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    Ad, Bd = obs.discretize(observer_gain_of(o), o.measured, dt, o.discretization)
     Ad.setflags(write=False)
     Bd.setflags(write=False)
     return Ad, Bd
+
+
+_observer_matrices_cached = functools.lru_cache(maxsize=256)(_observer_matrices_of)
 
 
 def true_position_derivatives(x: np.ndarray, u: np.ndarray, params: Sequence[QuadrotorParams]) -> np.ndarray:
