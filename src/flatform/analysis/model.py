@@ -979,12 +979,22 @@ def network_analysis(sc: Scenario, built: BuiltScenario, L: np.ndarray, detail: 
                 ],
                 axis=0,
             )
+            pa = gd * amp
+            if omega > 0.0:  # by harmonics, with the exact law's hold nonlinearity (analysis.hold)
+                from .hold import predicted_steady_error
+
+                ps = predicted_steady_error(built, {a: (per[a]["_cfg"], per[a]["_gains"]) for a in hor}, omega, sc.controller.law == "exact")
+                if ps["reference_residual"] < 1e-3:
+                    pa = np.array(ps["per_agent_m"])
+                    if ps["hold"] is not None:
+                        pfe.update(model="sampled-data (estimation.team_model) + the exact law's hold nonlinearity (analysis.hold)")
+                    pfe.update(linear_per_agent_m=ps["linear_per_agent_m"], hold_nonlinearity=ps["hold"])
             pfe.update(
                 gain_per_agent=[float(v) for v in gd],
-                per_agent_m=[float(v) for v in gd * amp],
-                horizontal_max_m=float(np.max(gd) * amp),
-                sampled_per_agent_m=[float(v) for v in gd * amp],
-                sampled_horizontal_max_m=float(np.max(gd) * amp),
+                per_agent_m=[float(v) for v in pa],
+                horizontal_max_m=float(np.max(pa)),
+                sampled_per_agent_m=[float(v) for v in pa],
+                sampled_horizontal_max_m=float(np.max(pa)),
             )
         else:
             pfe["reason"] = "the sampled team loop is unstable: no steady state"

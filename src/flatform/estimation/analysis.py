@@ -57,6 +57,7 @@ __all__ = [
     "chain_model",
     "team_model",
     "team_frequency_response",
+    "team_disturbance_response",
     "team_stability",
     "run_chains",
     "top_order_table",
@@ -430,6 +431,45 @@ def team_frequency_response(
     z = np.exp(1j * omega * config.period)
     x = np.linalg.solve(z * np.eye(A.shape[0]) - A, B @ s)
     return Ce @ x + De @ s
+
+
+def team_disturbance_response(
+    topology: Topology,
+    config: EstimatorConfig,
+    gains: Sequence[float],
+    omega: float,
+    disturbance: np.ndarray,
+    hold: str = "sample",
+    guidance: str = "estimate",
+) -> np.ndarray:
+    """Steady formation error for an additive disturbance of every agent's chain state.
+
+    ``p_i(k+1) = ... + w_i exp(j omega k T)``: what the linear chain misses of one held period
+    (:mod:`flatform.analysis.hold`) enters here. The estimator does not see it (block
+    triangular team), so only the chain block of :func:`team_model` responds.
+
+    Parameters
+    ----------
+    topology, config, gains, hold, guidance
+        As in :func:`team_model`.
+    omega : float
+        rad/s (any sign).
+    disturbance : ndarray, complex, shape (n_agents, 4) or (4,)
+        ``w_i`` per agent (one row for all), in the units of ``p = [X, X', X'', X''']``
+        (m, m/s, m/s^2, m/s^3).
+
+    Returns
+    -------
+    ndarray, complex, shape (n_agents,)
+        ``e_i(k) = E_i exp(j omega k T)`` at the samples, m (per unit of ``w``).
+    """
+    tm = team_model(topology, config, gains, hold, guidance)
+    N, n = tm["n_est"], topology.n_agents
+    w = np.broadcast_to(np.asarray(disturbance, dtype=complex), (n, 4)).reshape(-1)
+    Ach = tm["A"][N:, N:]
+    z = np.exp(1j * omega * config.period)
+    x = np.linalg.solve(z * np.eye(4 * n) - Ach, w)
+    return x.reshape(n, 4)[:, 0]
 
 
 def run_chains(est: np.ndarray, ref: np.ndarray, gains: Sequence[float], period: float, p0: np.ndarray | None = None, hold: str = "sample") -> np.ndarray:
