@@ -216,6 +216,23 @@ def test_predicted_steady_error_matches_the_simulation_within_10_percent(name, d
     assert np.all(np.abs(sim[big] / pred[big] - 1.0) < 0.10), (pred, sim)
 
 
+@pytest.mark.parametrize(
+    "name,tol",
+    [
+        ("paper-simulation-distributed/exact", 0.001),  # 4.97e-10 m both (100 s run)
+        ("paper-experiment-distributed/exact", 0.005),  # 2.86-2.97e-6 m, 0.15 % (60 s run)
+        ("aggressive-team/exact-distributed", 0.03),  # 0.281-0.291 mm simulated, 0.284-0.298 predicted (20 s run)
+    ],
+)
+def test_predicted_steady_error_matches_the_simulation_at_the_default_settings(name, tol):
+    """Every agent, the presets as they are (estimator defaults, the preset's duration and settle
+    time): the team model plus the exact law's hold nonlinearity (analysis.hold)."""
+    a, pred, sim = _predicted_vs_simulated(name)
+    assert a["network"]["stable"] and a["network"]["estimator"]["stable"]
+    assert np.all(np.abs(sim / pred - 1.0) < tol), (pred, sim)
+    assert np.all(np.abs(sim / pred - 1.0) < 0.10)  # the issue's goal
+
+
 @pytest.mark.parametrize("delay", [1, 2, 5])
 def test_message_delay_analysis_says_when_it_goes_unstable_and_the_simulator_agrees(delay):
     """Uniform consensus on the paper ring: h_max = 1.707, so gain 1.15 (< 2 / h_max) is stable
