@@ -9,7 +9,6 @@ its prediction against the nonlinear simulator, harmonic by harmonic.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from flatform import simulate
 from flatform.analysis import analyze

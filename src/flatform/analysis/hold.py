@@ -250,26 +250,36 @@ def predicted_steady_error(built: BuiltScenario, axes: dict[str, tuple[Any, tupl
         cr, res_r, ms = hd["reference"], hd["reference_residual"], hd["m"]
     e_lin = np.zeros((2, ms.size, n), complex)
     e_hold = np.zeros((2, ms.size, n), complex)
-    for a, name in enumerate(("x", "y")):
-        cfg, gains = axes.get(name, axes["x"])
+    H = int(ms.max())
+    groups: dict[int, list[int]] = {}  # axes with the same (config, gains) share the solves
+    pairs = [axes.get(name, axes["x"]) for name in ("x", "y")]
+    for a in range(2):
+        k = next((b for b in groups if pairs[b][0] == pairs[a][0] and tuple(pairs[b][1]) == tuple(pairs[a][1])), a)
+        groups.setdefault(k, []).append(a)
+    for k, ax in groups.items():
+        cfg, gains = pairs[k]
         tm = team_model(topo, cfg, gains, hold, guidance)
         A, B, Ce, De, N = tm["A"], tm["B"], tm["Ce"], tm["De"], tm["n_est"]
-        I = np.eye(A.shape[0])
-        scale_r = float(np.max(np.abs(cr[:, a]))) if cr.size else 0.0
-        for j, m in enumerate(ms):
+        Ach = A[N:, N:]  # the chains' block: the estimator does not see Delta (block triangular)
+        scale_r = float(np.max(np.abs(cr[:, ax]))) if cr.size else 0.0
+        scale_d = float(np.max(np.abs(hd["delta"][:, ax]))) if hd is not None else 0.0
+        if hd is not None:  # a constant defect (m = 0); a constant reference gives no error
+            x = np.linalg.solve(np.eye(4 * n) - Ach, np.tile(hd["delta"][H, ax].T, (n, 1)))
+            e_hold[ax, H] = x[0::4].T
+        for m in range(1, H + 1):  # real signals and systems: the coefficient at -m is the conjugate of that at m
+            j, jn = H + m, H - m
             w = float(m) * omega
             z = np.exp(1j * w * cfg.period)
-            if abs(cr[j, a]) > 1e-9 * scale_r and m != 0:
+            if np.max(np.abs(cr[j, ax])) > 1e-9 * scale_r:
                 s = (1j * w) ** np.arange(cfg.n_orders)
-                x = np.linalg.solve(z * I - A, B @ s)
-                e_lin[a, j] = (Ce @ x + De @ s) * cr[j, a]
-            if hd is not None:
-                dm = hd["delta"][j, a]
-                if np.any(np.abs(dm) > 0.0):
-                    rhs = np.zeros(A.shape[0], complex)
-                    rhs[N:] = np.tile(dm, n)
-                    x = np.linalg.solve(z * I - A, rhs)
-                    e_hold[a, j] = Ce @ x
+                x = np.linalg.solve(z * np.eye(A.shape[0]) - A, B @ s)
+                hr = Ce @ x + De @ s  # (n,) per unit reference
+                e_lin[ax, j] = cr[j, ax][:, None] * hr[None, :]
+                e_lin[ax, jn] = np.conj(e_lin[ax, j])
+            if hd is not None and np.max(np.abs(hd["delta"][j, ax])) > 1e-9 * scale_d:
+                x = np.linalg.solve(z * np.eye(4 * n) - Ach, np.tile(hd["delta"][j, ax].T, (n, 1)))  # (4n, n_axes)
+                e_hold[ax, j] = x[0::4].T
+                e_hold[ax, jn] = np.conj(e_hold[ax, j])
     rms = lambda e: np.sqrt(np.sum(np.abs(e) ** 2, axis=(0, 1)))  # noqa: E731
     out: dict[str, Any] = {
         "per_agent_m": [float(v) for v in rms(e_lin + e_hold)],

@@ -972,23 +972,26 @@ def network_analysis(sc: Scenario, built: BuiltScenario, L: np.ndarray, detail: 
             "sampled_horizontal_max_m": None,
         }
         if all(per[a]["stable"] for a in hor):
-            gd = np.max(
-                [
-                    np.abs(team_frequency_response(topo, per[a]["_cfg"], per[a]["_gains"], omega, sc.estimator.hold, sc.feedforward.resolved_guidance))
-                    for a in hor
-                ],
-                axis=0,
-            )
-            pa = gd * amp
+            ps = None
             if omega > 0.0:  # by harmonics, with the exact law's hold nonlinearity (analysis.hold)
                 from .hold import predicted_steady_error
 
                 ps = predicted_steady_error(built, {a: (per[a]["_cfg"], per[a]["_gains"]) for a in hor}, omega, sc.controller.law == "exact")
-                if ps["reference_residual"] < 1e-3:
-                    pa = np.array(ps["per_agent_m"])
-                    if ps["hold"] is not None:
-                        pfe.update(model="sampled-data (estimation.team_model) + the exact law's hold nonlinearity (analysis.hold)")
-                    pfe.update(linear_per_agent_m=ps["linear_per_agent_m"], hold_nonlinearity=ps["hold"])
+            if ps is not None and ps["reference_residual"] < 1e-3:
+                pa = np.array(ps["per_agent_m"])
+                gd = np.array(ps["linear_per_agent_m"]) / amp
+                if ps["hold"] is not None:
+                    pfe.update(model="sampled-data (estimation.team_model) + the exact law's hold nonlinearity (analysis.hold)")
+                pfe.update(linear_per_agent_m=ps["linear_per_agent_m"], hold_nonlinearity=ps["hold"])
+            else:
+                gd = np.max(
+                    [
+                        np.abs(team_frequency_response(topo, per[a]["_cfg"], per[a]["_gains"], omega, sc.estimator.hold, sc.feedforward.resolved_guidance))
+                        for a in hor
+                    ],
+                    axis=0,
+                )
+                pa = gd * amp
             pfe.update(
                 gain_per_agent=[float(v) for v in gd],
                 per_agent_m=[float(v) for v in pa],
