@@ -122,3 +122,84 @@ def test_design_help_says_what_write_does_when_nothing_tracks(capsys):
     assert main(["design", "--help"]) == 0
     text = " ".join(capsys.readouterr().out.split())
     assert "best-ranked configuration that tracks" in text and "nothing is written and the exit status is 2" in text
+
+
+# ---- issue 13: the design search over the distributed reference estimator's fields -------------
+LINE8 = [
+    "aggressive-team/exact-distributed",
+    "--set",
+    "team.n_agents=8",
+    "--set",
+    "graph.kind=line",
+    "--set",
+    "formation.shape=line",
+    "--set",
+    "estimator.delay_periods=3",
+]
+
+
+def test_design_searches_the_estimator_where_the_default_is_not_optimal(tmp_path, capsys):
+    """A line of 8 agents (depth 7) with messages 3 periods late: the default estimator (gain 1,
+    7 orders) lags the 25-degree circle by 22.8 mm (predicted and simulated); the search over
+    gain x orders x prediction x hold finds gain 1.5 and 9 orders at 0.447 mm, writes it, and
+    the written file loads, validates and flies as predicted (measured 0.453 mm, 1.4 %)."""
+    import numpy as np
+
+    from flatform import simulate
+
+    out = tmp_path / "designed.toml"
+    rc = main(["design", *LINE8, "--controller-bandwidths", "2", "--top", "5", "--json", "--write", str(out)])
+    assert rc == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    data = json.loads(next(ln for ln in lines if ln.startswith("{")))
+    base, best = data["baseline"], data["configurations"][0]
+    assert {d["ff_mode"] for d in data["configurations"]} == {"distributed-reference"}
+    assert base["estimator"]["gain"] == 1.0 and base["estimator"]["orders"] == 7
+    assert 0.02 < base["predicted_formation_error_sampled"] < 0.025  # 22.8 mm
+    assert best["stable"] and best["tracks"] and best["estimator"]["spectral_radius"] < 1.0
+    assert (best["estimator"]["gain"], best["estimator"]["orders"], best["estimator"]["prediction"], best["estimator"]["hold"]) == (1.5, 9, True, "mean")
+    assert best["predicted_formation_error_sampled"] < base["predicted_formation_error_sampled"] / 40  # 0.447 mm
+    assert best["overrides"]["estimator.orders"] == 9
+    sc = load_scenario(out)  # loads and validates
+    assert (sc.estimator.gain, sc.estimator.orders, sc.estimator.delay_periods, sc.feedforward.mode) == (1.5, 9, 3, "distributed-reference")
+    assert main(["check", str(out)]) == 0
+    capsys.readouterr()
+    run = sc.with_overrides({"sim.duration": 24.0, "sim.settle_time": 14.0})  # after the deepest agent's transient
+    m = simulate(run).metrics()
+    sim = max(m["per_agent"][str(i)]["formation_error_rms_after_settle_m"] for i in range(8))
+    pred = analyze(run, bounds=False).predicted_formation_error
+    assert abs(sim / pred - 1.0) < 0.05, (sim, pred)
+    assert np.isclose(pred, best["predicted_formation_error_sampled"], rtol=1e-6)
+
+
+def test_design_estimator_grid_bad_input_exits_2_naming_it(capsys):
+    for args, frag in (
+        (["--estimator", "gamma=1"], "'gamma' is not an estimator field"),
+        (["--estimator", "gain"], "expected FIELD=V1,V2"),
+        (["--estimator", "gain=3"], "estimator.gain"),
+        (["--estimator", "orders=13"], "estimator.orders"),
+        (["--estimator", "hold=zoh"], "estimator.hold"),
+    ):
+        rc = main(["design", "aggressive-team/exact-distributed", "--controller-bandwidths", "2", *args])
+        err = capsys.readouterr().err
+        assert rc == 2, args
+        lines = [ln for ln in err.splitlines() if not ln.startswith("flatform: warning:")]
+        assert len(lines) == 1 and frag in lines[0] and "Traceback" not in err, (args, err)
+
+
+def test_design_search_api_takes_an_estimator_grid():
+    """The upstream relay on the paper ring: every gain and order >= 7 sits at the hold floor;
+    ties within 1 % go to fewer orders, then to the faster estimator (gain 1: deadbeat)."""
+    from flatform.design import design_search
+    from flatform.errors import ParameterError
+    from flatform.scenario import get_scenario
+
+    sc = get_scenario("aggressive-team/exact-distributed")
+    rows = design_search(sc, [2.0], [50.0], ff_modes=["distributed-reference"], estimator_grid={"gain": [0.5, 1.0], "orders": [7, 9]}, rank_by="sampled")
+    assert len(rows) == 4
+    assert (rows[0]["estimator"]["gain"], rows[0]["estimator"]["orders"], rows[0]["estimator"]["spectral_radius"]) == (1.0, 7, 0.0)
+    assert abs(rows[0]["predicted_formation_error_sampled"] - 2.976e-4) < 2e-6
+    import pytest
+
+    with pytest.raises(ParameterError, match="estimator_grid"):
+        design_search(sc, [2.0], [50.0], ff_modes=["distributed-reference"], estimator_grid={"delay": [1]})

@@ -551,15 +551,18 @@ def cmd_design(args: argparse.Namespace) -> int:
     """
     from ._fileio import atomic_write_text
     from ._jsonutil import dumps
-    from .design import TRACKING_FRACTION, design_baseline, design_search
+    from .design import TRACKING_FRACTION, design_baseline, design_search, parse_estimator_grid
     from .scenario import scenario_to_toml
 
     _refuse_existing(args.write, args.force, "--write")  # before any work
     sc, _ = _load(args.scenario, args)
     cbs = _floats(args.controller_bandwidths, "controller-bandwidths", DESIGN_DEFAULTS["controller_bandwidths"])
     obs = _floats(args.observer_bandwidths, "observer-bandwidths", DESIGN_DEFAULTS["observer_bandwidths"])
-    modes = tuple(_items(args.ff_modes, DESIGN_DEFAULTS["ff_modes"]))
-    rows = design_search(sc, cbs, obs, ff_modes=modes, top=args.top, rank_by=args.rank_by)
+    # issue 13: a distributed-reference scenario also searches that mode and the estimator's fields (design.ESTIMATOR_GRID)
+    dist = ("distributed-reference",) if sc.feedforward.mode == "distributed-reference" else ()
+    modes = tuple(_items(args.ff_modes, DESIGN_DEFAULTS["ff_modes"] + dist))
+    egrid = parse_estimator_grid(args.estimator)
+    rows = design_search(sc, cbs, obs, ff_modes=modes, top=args.top, rank_by=args.rank_by, estimator_grid=egrid)
     try:
         base: dict[str, Any] | None = design_baseline(sc)
     except (FlatformError, ValueError):  # the table is still useful without the baseline row
@@ -656,9 +659,11 @@ def _print_design_table(name: str, base: dict[str, Any], rows: list[dict[str, An
         ob = d["observer_bandwidth"]
         ob_s = ("-" if d["ff_mode"] in ("none", "ideal") else d.get("observer_gains", "-")) if ob is None else f"{ob:g}"
         tr = "yes" if d["tracks"] else ("no" if d["stable"] else "unstable")
+        e = d.get("estimator")  # distributed-reference rows: the estimator's settings
+        es = "" if not e else f"  gain {e['gain']:g}, {e['orders']} orders, prediction {'on' if e['prediction'] else 'off'}, hold {e['hold']}, {e['weighting']}"
         return (
             f"{d['rank']:>4} {d['ff_mode']:>18} {cb_s:>8} {ob_s:>7} {num(d['predicted_formation_error'], '.4g'):>16} "
-            f"{num(d['predicted_formation_error_sampled'], '.4g'):>12} {num(d['spectral_radius'], '.6f'):>12} {num(d['noise_gain'], '.3g'):>11} {tr:>8}"
+            f"{num(d['predicted_formation_error_sampled'], '.4g'):>12} {num(d['spectral_radius'], '.6f'):>12} {num(d['noise_gain'], '.3g'):>11} {tr:>8}" + es
         )
 
     print(
@@ -860,6 +865,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         metavar="MODE,...",
         help=f"feedforward modes to try, {_LIST}: none, observer, ideal (default: {','.join(DESIGN_DEFAULTS['ff_modes'])})",
+    )
+    g.add_argument(
+        "--estimator",
+        action="append",
+        metavar="FIELD=V,...",
+        help="distributed-reference: estimator values to try, repeatable, e.g. --estimator gain=0.5,1 --estimator orders=7,9 "
+        "(fields gain, orders, prediction, hold, weighting, discretization; default: gain=0.5,1,1.5 orders=5,7,9 "
+        "prediction=on,off hold=mean,sample)",
     )
     g.add_argument("--top", type=int, default=10, help="how many configurations to print")
     g.add_argument("--rank-by", choices=["continuous", "sampled"], default="sampled", help="rank by the predicted error of this linear model")

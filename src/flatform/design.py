@@ -2,6 +2,13 @@
 bandwidths and feedforward mode give a stable team with a small predicted formation error
 (:func:`design_search`), and which saturation bounds (33)-(34) fly best
 (:func:`refine_by_simulation`). Above both the analysis and the simulator.
+
+For ``feedforward.mode = "distributed-reference"`` the search also covers the distributed
+reference estimator's fields (:data:`ESTIMATOR_GRID`: consensus gain, estimated orders,
+prediction, hold; weighting and discretization on request), judged by the estimation
+analysis (the estimator network's spectral radius, the team cascade's predicted steady
+error with the exact law's hold nonlinearity); ties within :data:`TIE_RELATIVE` go to the
+smaller message.
 """
 
 from __future__ import annotations
@@ -17,13 +24,27 @@ from .analysis.model import FF_MODES, check_scenario
 from .errors import FlatformError, ParameterError
 from .scenario import Scenario
 
-__all__ = ["design_search", "design_baseline", "refine_by_simulation", "TRACKING_FRACTION", "tracks"]
+__all__ = ["design_search", "design_baseline", "refine_by_simulation", "parse_estimator_grid", "ESTIMATOR_GRID", "TIE_RELATIVE", "TRACKING_FRACTION", "tracks"]
 
 #: a stable configuration *tracks* when its predicted steady formation error (the larger of the
 #: continuous and sampled-data predictions, m) is at most this fraction of the reference's
 #: amplitude (m, e.g. a circle's radius): above it the formation is stable but does not follow
 #: the reference (an error of the size of the radius is no tracking at all)
 TRACKING_FRACTION = 0.1
+
+#: the estimator fields (``estimator.*``) :func:`design_search` tries for the
+#: distributed-reference feedforward when no grid is given; also accepted: ``weighting``
+#: ("upstream", "uniform"), ``discretization`` ("exact", "euler"). The message delay is the
+#: link's, not a design choice: the scenario's is kept.
+ESTIMATOR_GRID: dict[str, tuple[Any, ...]] = {
+    "gain": (0.5, 1.0, 1.5),
+    "orders": (5, 7, 9),
+    "prediction": (True, False),
+    "hold": ("mean", "sample"),
+}
+_ESTIMATOR_FIELDS = ("gain", "orders", "prediction", "hold", "weighting", "discretization")
+#: predicted errors within this relative difference rank as equal (then: noise gain, message size)
+TIE_RELATIVE = 0.01
 
 
 def _positive_list(name: str, values: Any) -> list[float]:
@@ -37,6 +58,66 @@ def _positive_list(name: str, values: Any) -> list[float]:
         if not math.isfinite(v) or v <= 0:
             raise ParameterError(f"{name}[{k}] = {v!r} must be a finite bandwidth > 0 (rad/s)")
     return vals
+
+
+def _estimator_grid(scenario: Scenario, grid: dict[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
+    """Every combination of the estimator grid as ``estimator.*`` overrides (validated once per value)."""
+    g = dict(ESTIMATOR_GRID if grid is None else grid)
+    combos: list[dict[str, Any]] = [{}]
+    for name, values in g.items():
+        if name not in _ESTIMATOR_FIELDS:
+            raise ParameterError(f"estimator_grid[{name!r}] is not an estimator field; use one of {list(_ESTIMATOR_FIELDS)}")
+        vals = list(values) if isinstance(values, (list, tuple)) else [values]
+        if not vals:
+            raise ParameterError(f"estimator_grid[{name!r}] is empty; give at least one value")
+        for k, v in enumerate(vals):
+            try:
+                scenario.with_overrides({f"estimator.{name}": v})
+            except FlatformError as exc:
+                raise ParameterError(f"estimator_grid[{name!r}][{k}] = {v!r}: {exc}") from None
+        combos = [{**c, f"estimator.{name}": v} for c in combos for v in vals]
+    return combos
+
+
+def parse_estimator_grid(items: Sequence[str] | None) -> dict[str, list[Any]] | None:
+    """The ``--estimator FIELD=V1,V2`` options of ``flatform design`` as an ``estimator_grid``.
+
+    Parameters
+    ----------
+    items : sequence of str or None
+        E.g. ``["gain=0.5,1", "orders=7,9", "prediction=on,off"]`` (None: not given).
+
+    Returns
+    -------
+    dict or None
+        ``{field: values}`` with numbers as numbers and on/off/true/false as booleans; the
+        fields not named keep :data:`ESTIMATOR_GRID`'s values; None when ``items`` is None.
+    """
+    if items is None:
+        return None
+    grid: dict[str, list[Any]] = {k: list(v) for k, v in ESTIMATOR_GRID.items()}
+
+    def value(text: str) -> Any:
+        t = text.strip()
+        if t.lower() in ("true", "on", "yes"):
+            return True
+        if t.lower() in ("false", "off", "no"):
+            return False
+        for conv in (int, float):
+            try:
+                return conv(t)
+            except ValueError:
+                pass
+        return t
+
+    for item in items:
+        name, sep, vals = str(item).partition("=")
+        if not sep or not vals.strip():
+            raise ParameterError(f"--estimator {item!r}: expected FIELD=V1,V2,... e.g. --estimator gain=0.5,1.0 (fields: {', '.join(_ESTIMATOR_FIELDS)})")
+        if name.strip() not in _ESTIMATOR_FIELDS:
+            raise ParameterError(f"--estimator {item!r}: {name.strip()!r} is not an estimator field; use one of {', '.join(_ESTIMATOR_FIELDS)}")
+        grid[name.strip()] = [value(v) for v in vals.split(",") if v.strip()]
+    return grid
 
 
 def tracks(predicted_error: float | None, predicted_error_sampled: float | None, amplitude: float | None) -> bool:
@@ -92,6 +173,9 @@ def _row(r: Any, horizontal_only: bool) -> dict[str, Any]:
     }
     if horizontal_only:
         row["altitude_stable"] = bool(pax["z"]["stable"] and pax["z"]["continuous_stable"])
+    est = net.get("estimator")
+    if est is not None:  # distributed-reference: the estimator's settings, its radius and the message size
+        row["estimator"] = {k: est[k] for k in ("gain", "orders", "prediction", "hold", "weighting", "discretization", "delay_periods", "spectral_radius")}
     return row
 
 
@@ -140,6 +224,7 @@ def design_search(
     *,
     horizontal_only: bool = False,
     rank_by: str = "continuous",
+    estimator_grid: dict[str, Sequence[Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """Grid search over flatness-controller and observer bandwidths and feedforward modes.
 
@@ -150,7 +235,9 @@ def design_search(
     observer ("none", "ideal") are evaluated once per controller bandwidth. Only
     configurations whose sampled-data network is stable (and whose continuous model is
     stable) on every axis, altitude included, are kept; they are ranked by
-    ``predicted_formation_error`` then ``noise_gain``.
+    ``predicted_formation_error`` (equal within :data:`TIE_RELATIVE`) then ``noise_gain``, then
+    the estimator's orders (the message size), then its spectral radius (the faster one). The mode "distributed-reference" is tried
+    with every combination of ``estimator_grid`` (the estimator network must be stable too).
 
     Parameters
     ----------
@@ -161,7 +248,8 @@ def design_search(
     observer_bandwidths : sequence of float
         Observer bandwidths (rad/s): all five poles at ``-omega``.
     ff_modes : sequence of str
-        Feedforward modes among "none", "observer", "observer-saturated", "ideal".
+        Feedforward modes among "none", "observer", "observer-saturated", "ideal",
+        "distributed-reference".
     top : int
         Number of configurations returned.
     horizontal_only : bool, optional
@@ -172,6 +260,12 @@ def design_search(
         Which predicted formation error ranks the rows: the continuous model's
         (``predicted_formation_error``, default) or the sampled-data loop's
         (``predicted_formation_error_sampled``, closer to the simulator for fast loops).
+    estimator_grid : dict, optional
+        For "distributed-reference": ``{field: values}`` over the fields ``gain`` (0, 2],
+        ``orders`` 1..12, ``prediction`` bool, ``hold`` "mean"/"sample", ``weighting``
+        "upstream"/"uniform", ``discretization`` "exact"/"euler" (the ``estimator.*`` scenario
+        fields); default :data:`ESTIMATOR_GRID`. A value the scenario rejects raises
+        :class:`~flatform.errors.ParameterError` naming it.
 
     Returns
     -------
@@ -182,7 +276,9 @@ def design_search(
         ``predicted_formation_error`` and ``predicted_formation_error_sampled`` (m),
         ``reference_amplitude_m``, ``tracks`` (stable *and* tracking: see
         :data:`TRACKING_FRACTION`; a stable row may have ``tracks = False``), ``noise_gain``,
-        ``warnings``. The input scenario itself is :func:`design_baseline`.
+        ``warnings``; distributed-reference rows also ``estimator`` (gain, orders, prediction,
+        hold, weighting, discretization, delay_periods, spectral_radius). The input scenario
+        itself is :func:`design_baseline`.
     """
     sc = check_scenario(scenario)
     cbs = _positive_list("controller_bandwidths", controller_bandwidths)
@@ -197,12 +293,13 @@ def design_search(
         raise ParameterError(f"top = {top!r} must be a positive integer")
     if rank_by not in ("continuous", "sampled"):
         raise ParameterError(f"rank_by = {rank_by!r} must be 'continuous' or 'sampled'")
+    est_grid = _estimator_grid(sc, estimator_grid) if "distributed-reference" in modes else [{}]
     rows: list[dict[str, Any]] = []
     for cb in cbs:
         for mode in dict.fromkeys(modes):
             uses_obs = mode in ("observer", "observer-saturated")
-            for ob in obs_bw if uses_obs else [None]:
-                ov: dict[str, Any] = {"controller.gains.preset": "bandwidth", "controller.gains.bandwidth": cb, "feedforward.mode": mode}
+            for ob, est in [(o, e) for o in (obs_bw if uses_obs else [None]) for e in (est_grid if mode == "distributed-reference" else [{}])]:
+                ov: dict[str, Any] = {"controller.gains.preset": "bandwidth", "controller.gains.bandwidth": cb, "feedforward.mode": mode, **est}
                 if sc.controller.law == "cascaded":
                     ov["controller.law"] = "small-angle"
                 if ob is not None:
@@ -218,7 +315,19 @@ def design_search(
                     continue
                 rows.append({"overrides": ov, "controller_bandwidth": cb, "observer_bandwidth": ob, "ff_mode": mode, **nums})
     key = "predicted_formation_error" if rank_by == "continuous" else "predicted_formation_error_sampled"
-    rows.sort(key=lambda d: (d[key], math.inf if d["noise_gain"] is None else d["noise_gain"]))
+
+    def bucket(v: float) -> float:  # equal within TIE_RELATIVE: the same bucket
+        return math.floor(math.log(v) / math.log1p(TIE_RELATIVE)) if v > 0 else -math.inf
+
+    rows.sort(
+        key=lambda d: (
+            bucket(d[key]),
+            math.inf if d["noise_gain"] is None else d["noise_gain"],
+            d.get("estimator", {}).get("orders", 0),
+            d.get("estimator", {}).get("spectral_radius", 0.0),  # then the faster estimator
+            d[key],
+        )
+    )
     out = rows[: int(top)]
     for k, d in enumerate(out, 1):
         d["rank"] = k

@@ -55,6 +55,9 @@ __all__ = ["HARMONICS", "chain_defects", "fit_harmonics", "hold_defect_harmonics
 HARMONICS = 8
 #: at most this many sample instants are integrated for the fit
 MAX_FIT_SAMPLES = 2000
+#: defects kept for reuse (a design search varies what they do not depend on)
+_CACHE: dict[str, dict[str, Any]] = {}
+_CACHE_SIZE = 32
 
 
 def chain_defects(built: BuiltScenario, times: np.ndarray, n_orders: int, agent: int = 0) -> dict[str, np.ndarray]:
@@ -178,21 +181,31 @@ def hold_defect_harmonics(built: BuiltScenario, omega: float, n_orders: int, sta
         ``m`` (ndarray (2H+1,) int), ``delta`` (complex, (2H+1, 2, 4): harmonics of Delta per
         axis and chain order), ``reference`` (complex, (2H+1, 2): harmonics of r_X, r_Y on the
         same window), ``residual`` (relative misfit of the defect's fit, the worse of the two
-        defects), ``reference_residual``, ``window_s`` ([t0, t1]), ``n_samples``; per agent
-        group: ``agent`` (the agent whose vehicle and yaw were used).
+        defects), ``reference_residual``, ``window_s`` ([t0, t1]), ``n_samples``, ``agent``
+        (the first leader, whose vehicle and yaw guidance stand for every agent's: the
+        defect does not depend on the offset d_i0; a team whose vehicles differ, or whose
+        followers' ``team.initial.yaw`` differs from the reference's yaw, is approximated).
+        Cached on what it depends on (reference, vehicle, gains, yaw, period, window, hold,
+        orders), not on the graph or the estimator's gain: treat the arrays as read-only.
     """
     sc = built.scenario
     T = float(sc.sim.control_period)
     t0 = float(sc.sim.settle_time if start is None else start)
+    lead = int(built.topology.leaders[0])
+    # what the defect depends on (not the graph, the estimator's gain or weighting): a design search reuses it
+    key = repr((sc.reference.model_dump(), built.vehicles[lead], built.gains, sc.team.initial.yaw, T, t0, sc.estimator.hold, int(n_orders)))
+    key += repr((sc.formation.altitude_guidance, float(omega)))
+    if key in _CACHE:
+        return _CACHE[key]
     span = 2.0 * (2.0 * math.pi / omega)
     n = max(16, min(MAX_FIT_SAMPLES, int(math.ceil(span / T))))
     times = t0 + T * np.round(np.linspace(0.0, span / T, n, endpoint=False))
-    d = chain_defects(built, times, n_orders, agent=int(built.topology.leaders[0]))
+    d = chain_defects(built, times, n_orders, agent=lead)
     cd, res_d = fit_harmonics(times, d["nonlinear"] - d["linear"], omega)
     _, res_nl = fit_harmonics(times, d["nonlinear"], omega)
     ref = np.array(built.reference.evaluate(times, order=0), dtype=float)[:, 0, :2]
     cr, res_r = fit_harmonics(times, ref - ref.mean(axis=0), omega)
-    return {
+    out = {
         "m": np.arange(-HARMONICS, HARMONICS + 1),
         "delta": cd,
         "reference": cr,
@@ -200,8 +213,12 @@ def hold_defect_harmonics(built: BuiltScenario, omega: float, n_orders: int, sta
         "reference_residual": res_r,
         "window_s": [float(times[0]), float(times[-1] + T)],
         "n_samples": int(n),
-        "agent": int(built.topology.leaders[0]),
+        "agent": lead,
     }
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = out
+    return out
 
 
 def predicted_steady_error(built: BuiltScenario, axes: dict[str, tuple[Any, tuple[float, ...]]], omega: float, include_hold: bool) -> dict[str, Any]:
