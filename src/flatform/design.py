@@ -7,8 +7,8 @@ For ``feedforward.mode = "distributed-reference"`` the search also covers the di
 reference estimator's fields (:data:`ESTIMATOR_GRID`: consensus gain, estimated orders,
 prediction, hold; weighting and discretization on request), judged by the estimation
 analysis (the estimator network's spectral radius, the team cascade's predicted steady
-error with the exact law's hold nonlinearity); ties within :data:`TIE_RELATIVE` go to the
-smaller message.
+error with the exact law's hold nonlinearity); its rows within :data:`TIE_RELATIVE` of each
+other go to the smaller message.
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ ESTIMATOR_GRID: dict[str, tuple[Any, ...]] = {
     "hold": ("mean", "sample"),
 }
 _ESTIMATOR_FIELDS = ("gain", "orders", "prediction", "hold", "weighting", "discretization")
-#: predicted errors within this relative difference rank as equal (then: noise gain, message size)
+#: distributed-reference rows whose predicted errors agree within this relative difference rank as
+#: equal (then: noise gain, message size, estimator spectral radius)
 TIE_RELATIVE = 0.01
 
 
@@ -235,8 +236,9 @@ def design_search(
     observer ("none", "ideal") are evaluated once per controller bandwidth. Only
     configurations whose sampled-data network is stable (and whose continuous model is
     stable) on every axis, altitude included, are kept; they are ranked by
-    ``predicted_formation_error`` (equal within :data:`TIE_RELATIVE`) then ``noise_gain``, then
-    the estimator's orders (the message size), then its spectral radius (the faster one). The mode "distributed-reference" is tried
+    ``predicted_formation_error`` then ``noise_gain``; distributed-reference rows whose errors
+    agree within :data:`TIE_RELATIVE` rank equal and go by the estimator's orders (the message
+    size), then its spectral radius (the faster one). The mode "distributed-reference" is tried
     with every combination of ``estimator_grid`` (the estimator network must be stable too).
 
     Parameters
@@ -316,12 +318,15 @@ def design_search(
                 rows.append({"overrides": ov, "controller_bandwidth": cb, "observer_bandwidth": ob, "ff_mode": mode, **nums})
     key = "predicted_formation_error" if rank_by == "continuous" else "predicted_formation_error_sampled"
 
-    def bucket(v: float) -> float:  # equal within TIE_RELATIVE: the same bucket
-        return math.floor(math.log(v) / math.log1p(TIE_RELATIVE)) if v > 0 else -math.inf
+    def first(d: dict[str, Any]) -> float:  # distributed-reference rows within TIE_RELATIVE rank equal (the bucket's edge)
+        v = d[key]
+        if "estimator" not in d or v <= 0:
+            return v
+        return (1.0 + TIE_RELATIVE) ** math.floor(math.log(v) / math.log1p(TIE_RELATIVE))
 
     rows.sort(
         key=lambda d: (
-            bucket(d[key]),
+            first(d),
             math.inf if d["noise_gain"] is None else d["noise_gain"],
             d.get("estimator", {}).get("orders", 0),
             d.get("estimator", {}).get("spectral_radius", 0.0),  # then the faster estimator
