@@ -199,6 +199,11 @@ def test_design_search_api_takes_an_estimator_grid():
     assert len(rows) == 4
     assert (rows[0]["estimator"]["gain"], rows[0]["estimator"]["orders"], rows[0]["estimator"]["spectral_radius"]) == (1.0, 7, 0.0)
     assert abs(rows[0]["predicted_formation_error_sampled"] - 2.976e-4) < 2e-6
+    from flatform.design import refine_by_simulation
+
+    sim = refine_by_simulation(sc, rows[:1], [(float("inf"),) * 4])  # one run: the estimator's fields applied
+    assert len(sim) == 1 and sim[0]["exit_status"] == "completed" and sim[0]["overrides"]["estimator.orders"] == 7
+    assert abs(sim[0]["simulated_rms_after_settle_m"] / rows[0]["predicted_formation_error_sampled"] - 1.0) < 0.05  # 0.288 vs 0.298 mm
     import pytest
 
     with pytest.raises(ParameterError, match="estimator_grid"):

@@ -864,7 +864,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--ff-modes",
         action="append",
         metavar="MODE,...",
-        help=f"feedforward modes to try, {_LIST}: none, observer, ideal (default: {','.join(DESIGN_DEFAULTS['ff_modes'])})",
+        help=f"feedforward modes to try, {_LIST}: none, observer, ideal, distributed-reference (default: {','.join(DESIGN_DEFAULTS['ff_modes'])}, "
+        "plus distributed-reference when the scenario uses it)",
     )
     g.add_argument(
         "--estimator",

@@ -60,6 +60,16 @@ _CACHE: dict[str, dict[str, Any]] = {}
 _CACHE_SIZE = 32
 
 
+def _window(sc: Any, omega: float, start: float | None = None) -> np.ndarray:
+    """Sample instants of the fitting window: two periods 2 pi / omega from ``start`` (default
+    ``sim.settle_time``), on the control grid, at most MAX_FIT_SAMPLES evenly spread."""
+    T = float(sc.sim.control_period)
+    t0 = float(sc.sim.settle_time if start is None else start)
+    span = 2.0 * (2.0 * math.pi / omega)
+    n = max(16, min(MAX_FIT_SAMPLES, int(math.ceil(span / T))))
+    return t0 + T * np.round(np.linspace(0.0, span / T, n, endpoint=False))
+
+
 def chain_defects(built: BuiltScenario, times: np.ndarray, n_orders: int, agent: int = 0) -> dict[str, np.ndarray]:
     """One-period defects of the exact law along the reference: nonlinear flow and linear chain.
 
@@ -153,7 +163,8 @@ def fit_harmonics(times: np.ndarray, values: np.ndarray, omega: float, harmonics
     ms = np.arange(-harmonics, harmonics + 1)
     M = np.exp(1j * np.outer(t, ms * omega))
     flat = v.reshape(v.shape[0], -1)
-    c, *_ = np.linalg.lstsq(M, flat.astype(complex), rcond=None)
+    # least squares by the normal equations: the Gram matrix is ~ n I over whole periods (small, well conditioned)
+    c = np.linalg.solve(M.conj().T @ M, M.conj().T @ flat)
     nv = float(np.linalg.norm(flat))
     res = float(np.linalg.norm(flat - (M @ c).real) / nv) if nv > 0 else 0.0
     return c.reshape((ms.size,) + v.shape[1:]), res
@@ -197,9 +208,8 @@ def hold_defect_harmonics(built: BuiltScenario, omega: float, n_orders: int, sta
     key += repr((sc.formation.altitude_guidance, float(omega)))
     if key in _CACHE:
         return _CACHE[key]
-    span = 2.0 * (2.0 * math.pi / omega)
-    n = max(16, min(MAX_FIT_SAMPLES, int(math.ceil(span / T))))
-    times = t0 + T * np.round(np.linspace(0.0, span / T, n, endpoint=False))
+    times = _window(sc, omega, t0)
+    n = times.size
     d = chain_defects(built, times, n_orders, agent=lead)
     cd, res_d = fit_harmonics(times, d["nonlinear"] - d["linear"], omega)
     _, res_nl = fit_harmonics(times, d["nonlinear"], omega)
@@ -255,16 +265,12 @@ def predicted_steady_error(built: BuiltScenario, axes: dict[str, tuple[Any, tupl
     n = topo.n_agents
     hold, guidance = sc.estimator.hold, sc.feedforward.resolved_guidance
     cfg_x = axes["x"][0]
-    hd = hold_defect_harmonics(built, omega, cfg_x.n_orders) if include_hold else None
-    if hd is None:
-        T = float(sc.sim.control_period)
-        t0 = float(sc.sim.settle_time)
-        times = t0 + T * np.arange(int(math.ceil(4.0 * math.pi / omega / T)))[:MAX_FIT_SAMPLES]
-        ref = np.array(built.reference.evaluate(times, order=0), dtype=float)[:, 0, :2]
-        cr, res_r = fit_harmonics(times, ref - ref.mean(axis=0), omega)
-        ms = np.arange(-HARMONICS, HARMONICS + 1)
-    else:
-        cr, res_r, ms = hd["reference"], hd["reference_residual"], hd["m"]
+    times = _window(sc, omega)
+    ref = np.array(built.reference.evaluate(times, order=0), dtype=float)[:, 0, :2]
+    cr, res_r = fit_harmonics(times, ref - ref.mean(axis=0), omega)
+    ms = np.arange(-HARMONICS, HARMONICS + 1)
+    periodic = res_r < 1e-3  # otherwise the caller keeps the linear model at the dominant frequency
+    hd = hold_defect_harmonics(built, omega, cfg_x.n_orders) if include_hold and periodic else None
     e_lin = np.zeros((2, ms.size, n), complex)
     e_hold = np.zeros((2, ms.size, n), complex)
     H = int(ms.max())
