@@ -89,6 +89,12 @@ def format_summary(result: Any) -> str:
             f"{_fmt_num(result.get('predicted_formation_error_sampled'), '.4g', ' m')} sampled-data "
             f"(omega = {_fmt_num(d.get('omega_rad_s'))} rad/s, amplitude {_fmt_num(d.get('amplitude_m'))} m)"
         )
+        h = d.get("hold_nonlinearity")  # distributed-reference, exact law: the linear model + the hold's drift (analysis.hold)
+        if h and d.get("linear_per_agent_m"):
+            lines.append(
+                f"    the linear team model ({max(d['linear_per_agent_m']):.4g} m alone) plus the exact law's hold nonlinearity "
+                f"({max(h['per_agent_m']):.4g} m alone), added harmonic by harmonic (they may partly cancel)"
+            )
         if result["predicted_formation_error"] is None and d.get("horizontal_max_m") is not None:
             lines.append(f"    horizontal axes alone: {d['horizontal_max_m']:.4g} m ({d.get('reason', '')})")
         lines.append(f"  noise gain (H2, position noise -> formation error): {_fmt_num(result.get('noise_gain'))}")
