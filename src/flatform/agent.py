@@ -12,10 +12,18 @@ What agent i may know, and nothing else:
 ``y`` (12,)
     its own measured state (noise included);
 ``inbox`` (n_nb, NB_LEN)
-    one row per graph neighbour j (in the graph's CSR order): the message j sent this
-    period (``NB_MSG`` .. ``NB_MSG + MSG_LEN``, today j's measured position and velocity,
-    see the ``MSG_*`` layout) followed by the formation offset d_j0 that agent i knows
-    (``NB_OFF`` .. ``NB_OFF + 3``);
+    one row per graph neighbour j (in the graph's CSR order): the last message of j that
+    agent i has (``NB_MSG`` .. ``NB_MSG + MSG_LEN``, j's measured position and velocity,
+    see the ``MSG_*`` layout), the formation offset d_j0 that agent i knows
+    (``NB_OFF`` .. ``NB_OFF + 3``) and the message's age in control periods (``NB_AGE``:
+    0 = sent this period; negative = no usable message: never received, too old, link
+    broken, neighbour gone). What a row of age > 0 becomes is the agent's policy
+    ``par[P_STALE]`` (``faults.stale_policy``): hold it, predict it over its age with the
+    sent velocity (X_j + age T V_j), or drop it; a negative or dropped row is left out of
+    (30), which is renormalized over the remaining rows (+ the leader term); with nothing
+    left the agent holds its last guidance (``gp`` on entry, velocity guidance 0).
+    :func:`agent_step` and the twin read the age; :func:`agent_step_inline` (the
+    simulator's kernel without faults) uses every row as sent this period;
 ``ref`` (5, 4)
     the reference r(t) (orders 0..4 of X, Y, Z and the yaw), read only if the agent is a
     leader (``par[P_LEADER]``, l_i of eq. 30);
@@ -84,8 +92,14 @@ __all__ = [
     "empty_estimator_arrays",
     "NB_MSG",
     "NB_OFF",
+    "NB_AGE",
     "NB_LEN",
     "NP",
+    "P_STALE",
+    "STALE_HOLD",
+    "STALE_PREDICT",
+    "STALE_DROP",
+    "agent_step_faults_inline",
 ]
 
 # ---- the agent's parameter row (par[col]) ------------------------------------------------
@@ -123,7 +137,12 @@ P_GKV = 58  # 58..60: k_v, N s/m
 P_GKR = 61  # 61..63: k_R about b1, b2, b3, N m
 P_GKW = 64  # 64..66: k_Omega, N m s
 P_GOMD = 67  # Omega_d and its derivative from the feedforward by flatness (1) or zero (0)
-NP = 68
+# sensing and communication faults (flatform.faults, docs/FAULTS.md)
+P_STALE = 68  # what a late / lost neighbour message becomes: STALE_HOLD, STALE_PREDICT (default), STALE_DROP
+NP = 69
+
+#: ``par[P_STALE]``: use a late row as it is / extrapolate it over its age / leave it out of (30)
+STALE_HOLD, STALE_PREDICT, STALE_DROP = 0, 1, 2
 
 LAW_EXACT, LAW_SMALL, LAW_CASCADED, LAW_GEOMETRIC = 0, 1, 2, 3
 FF_NONE, FF_OBSERVER, FF_SATURATED, FF_IDEAL, FF_DISTRIBUTED = 0, 1, 2, 3, 4
@@ -135,7 +154,8 @@ MSG_LEN = 6  # floats of the fixed part of a message
 MSG_EST = MSG_LEN  # distributed-reference mode only: the estimate c_i(k), n_axes x n_o floats (axis-major), follows
 NB_MSG = 0  # a neighbour row: the message first ...
 NB_OFF = MSG_LEN  # ... then the offset d_j0 agent i knows from the formation, m
-NB_LEN = MSG_LEN + 3
+NB_AGE = NB_OFF + 3  # ... then the message's age, control periods (0: sent this period; < 0: no usable message)
+NB_LEN = MSG_LEN + 4
 
 _OPTS = dict(cache=True, error_model="numpy")  # numpy error model: no divide-by-zero branch
 
@@ -384,8 +404,61 @@ def _geometric_law(y, sf, cf, st, ct, sp, cp, gp0, gp1, gp2, fx1, fx2, fx3, fx4,
 
 
 @nb.njit(inline="always", **_OPTS)
-def agent_step_inline(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, ff, z_used, XI, nb_est, nb_age, phi_pows, msg_est):
+def _guidance_stale(inbox, par, lead, ref, measvel, gp):
+    """Eq. (30) over the usable rows only, renormalized: (sum_j (X_j + d_ij) + l_i (r + d_i0))
+    / (|usable N_i| + l_i), and the same of the velocities. A row is usable if its age is >= 0
+    (and 0 under STALE_DROP); under STALE_PREDICT its position is X_j + age T V_j (V_j: the
+    sent velocity, held). Nothing usable and no leader term: the last guidance ``gp``, velocity 0.
+    With every age 0 the numbers are those of :func:`_guidance_axis` bit for bit."""
+    pol = par[P_STALE]
+    T = par[P_PERIOD]
+    p0 = p1 = p2 = v0 = v1 = v2 = 0.0
+    cnt = 0
+    for j in range(inbox.shape[0]):
+        age = inbox[j, NB_AGE]
+        if age < 0.0 or (age > 0.0 and pol == STALE_DROP):
+            continue
+        cnt += 1
+        x0 = inbox[j, NB_MSG + MSG_POS]
+        x1 = inbox[j, NB_MSG + MSG_POS + 1]
+        x2 = inbox[j, NB_MSG + MSG_POS + 2]
+        if age > 0.0 and pol == STALE_PREDICT:  # the neighbour's constant-velocity model over the age
+            h = age * T
+            x0 += h * inbox[j, NB_MSG + MSG_VEL]
+            x1 += h * inbox[j, NB_MSG + MSG_VEL + 1]
+            x2 += h * inbox[j, NB_MSG + MSG_VEL + 2]
+        p0 += x0 + par[P_OFF] - inbox[j, NB_OFF]  # X_j + d_ij
+        p1 += x1 + par[P_OFF + 1] - inbox[j, NB_OFF + 1]
+        p2 += x2 + par[P_OFF + 2] - inbox[j, NB_OFF + 2]
+        if measvel:
+            v0 += inbox[j, NB_MSG + MSG_VEL]
+            v1 += inbox[j, NB_MSG + MSG_VEL + 1]
+            v2 += inbox[j, NB_MSG + MSG_VEL + 2]
+    if lead > 0.5:
+        p0 += ref[0, 0] + par[P_OFF]
+        p1 += ref[0, 1] + par[P_OFF + 1]
+        p2 += ref[0, 2] + par[P_OFF + 2]
+        v0 += ref[1, 0]
+        v1 += ref[1, 1]
+        v2 += ref[1, 2]
+    denom = cnt + lead
+    if denom <= 0.0:  # nothing left: hold the last guidance
+        return gp[0], 0.0, gp[1], 0.0, gp[2], 0.0
+    if not measvel:
+        return p0 / denom, 0.0, p1 / denom, 0.0, p2 / denom, 0.0
+    return p0 / denom, v0 / denom, p1 / denom, v1 / denom, p2 / denom, v2 / denom
+
+
+HAS_FAULTS = False  # compile-time switch of the step's variants (see _step_variant); False in the plain body
+
+
+def _agent_step_body(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, ff, z_used, XI, nb_est, nb_age, phi_pows, msg_est):
     """:func:`agent_step` inlined into the caller (numba IR), for the simulator's kernel loop.
+
+    ``agent_step_inline`` uses every inbox row as sent this period (the kernel without
+    faults); ``agent_step_faults_inline`` reads each row's age (``NB_AGE``, ``par[P_STALE]``,
+    the renormalized (30)) and holds ``gp`` (its value on entry) when nothing is left. The
+    two are compile-time variants of one body (``HAS_FAULTS``), so the first pays nothing.
 
     Parameters
     ----------
@@ -401,9 +474,12 @@ def agent_step_inline(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, f
     agent_message(y, msg)
     # ---- eq. (30): guidance from the neighbours' messages ----
     measvel = par[P_MEASVEL] > 0.5
-    gp0, gv0 = _guidance_axis(0, inbox, par, lead, ref, measvel, denom)
-    gp1, gv1 = _guidance_axis(1, inbox, par, lead, ref, measvel, denom)
-    gp2, gv2 = _guidance_axis(2, inbox, par, lead, ref, measvel, denom)
+    if HAS_FAULTS:  # ages, the stale policy, (30) renormalized over the usable rows
+        gp0, gv0, gp1, gv1, gp2, gv2 = _guidance_stale(inbox, par, lead, ref, measvel, gp)
+    else:
+        gp0, gv0 = _guidance_axis(0, inbox, par, lead, ref, measvel, denom)
+        gp1, gv1 = _guidance_axis(1, inbox, par, lead, ref, measvel, denom)
+        gp2, gv2 = _guidance_axis(2, inbox, par, lead, ref, measvel, denom)
     zconst = par[P_ZCONST] > 0.5
     if zconst:  # sec. 4: Z^d constant and known, altitude decoupled
         gp2 = par[P_ZD]
@@ -562,6 +638,21 @@ def agent_step_inline(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, f
     u[3] = min(max(u3, -par[P_TQZ]), par[P_TQZ])
 
 
+def _step_variant(name, has_faults):
+    """``_agent_step_body`` compiled with ``HAS_FAULTS`` frozen (numba folds the branch away)."""
+    import types
+
+    f = _agent_step_body
+    g = types.FunctionType(f.__code__, {**f.__globals__, "HAS_FAULTS": has_faults}, name, f.__defaults__, f.__closure__)
+    g.__qualname__ = name
+    g.__doc__ = f.__doc__
+    return nb.njit(inline="always", **_OPTS)(g)
+
+
+agent_step_inline = _step_variant("agent_step_inline", False)
+agent_step_faults_inline = _step_variant("agent_step_faults_inline", True)
+
+
 @nb.njit(**_OPTS)
 def agent_step(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, ff, z_used, XI, nb_est, nb_age, phi_pows, msg_est):
     """One control period of agent i: guidance (30), feedforward (20), (33)-(34) or the
@@ -577,7 +668,8 @@ def agent_step(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, ff, z_us
     y : ndarray, shape (12,)
         Own measured state (m, m/s, rad, rad/s).
     inbox : ndarray, shape (n_nb, NB_LEN)
-        Neighbour rows: message (``NB_MSG``, ``MSG_LEN`` floats) then d_j0 (``NB_OFF``, m).
+        Neighbour rows: message (``NB_MSG``, ``MSG_LEN`` floats), d_j0 (``NB_OFF``, m), the
+        message's age (``NB_AGE``, control periods; < 0: no usable message; see ``P_STALE``).
     ref : ndarray, shape (n_ref >= 5, 4)
         r(t): orders 0..n_ref-1 of X, Y, Z (m, m/s, ...) and yaw (rad, ...); read only if
         ``par[P_LEADER]`` (the distributed-reference mode needs n_ref >= n_o).
@@ -595,7 +687,8 @@ def agent_step(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, ff, z_us
     msg : ndarray, shape (MSG_LEN,)
         Output: the message this agent sends this period (:func:`agent_message`).
     gp : ndarray, shape (3,)
-        Output: guidance position X^d_i of eq. (30), m.
+        In: the last guidance (held when no neighbour row is usable and the agent is no
+        leader). Out: guidance position X^d_i of eq. (30), m.
     ff : ndarray, shape (4, 3)
         Output: feedforward orders 1..4 of each axis computed this period (before the
         cascaded baseline may drop it), m/s^o.
@@ -619,7 +712,7 @@ def agent_step(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, ff, z_us
     -------
     None
     """
-    agent_step_inline(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, ff, z_used, XI, nb_est, nb_age, phi_pows, msg_est)
+    agent_step_faults_inline(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, ff, z_used, XI, nb_est, nb_age, phi_pows, msg_est)
 
 
 def empty_estimator_arrays(n_nb: int = 0):
@@ -653,7 +746,7 @@ def _check_twin_inputs(y, inbox, ref, par, Ad, Bd, Z, nb_der) -> None:
         raise ParameterError(f"inbox has shape {np.shape(inbox)}; the agent step needs (n_nb, {NB_LEN}) (NB_LEN)")
 
 
-def agent_feedforward_numpy(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, XI=None, nb_est=None, nb_age=None, phi_pows=None, msg_est=None):
+def agent_feedforward_numpy(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, XI=None, nb_est=None, nb_age=None, phi_pows=None, msg_est=None, gp_last=None):
     """Numpy twin of the step's first half: guidance (30), feedforward, observer update (20)
     or the distributed reference estimate.
 
@@ -664,6 +757,9 @@ def agent_feedforward_numpy(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, XI=None
     XI, nb_est, nb_age, phi_pows, msg_est : ndarray, optional
         As in :func:`agent_step`; needed only in the distributed-reference mode (``XI`` is
         updated and ``msg_est`` written in place).
+    gp_last : ndarray, shape (3,), optional
+        The last guidance, m: held when no inbox row is usable (``NB_AGE``, ``P_STALE``) and
+        the agent is no leader (default zeros).
 
     Returns
     -------
@@ -683,15 +779,28 @@ def agent_feedforward_numpy(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, XI=None
     inbox = np.asarray(inbox, dtype=float)
     n_nb = inbox.shape[0]
     lead = bool(par[P_LEADER] > 0.5)
-    # eq. (30) with the formation as agent i knows it: its own d_i0 (row 0) and the d_j0 of its neighbours
-    offs = np.vstack([par[P_OFF : P_OFF + 3][None], inbox[:, NB_OFF : NB_OFF + 3]])
-    ids = np.arange(1, n_nb + 1)
-    gp = agent_guidance(0, inbox[:, NB_MSG + MSG_POS : NB_MSG + MSG_POS + 3], ids, offs, lead, ref[0, :3] if lead else None)
+    # the stale policy: usable rows (age >= 0; age 0 only under "drop"), positions predicted over their age
+    age = inbox[:, NB_AGE]
+    pol = par[P_STALE]
+    use = (age >= 0) & ~((age > 0) & (pol == STALE_DROP))
+    rows = inbox[use]
+    pos = rows[:, NB_MSG + MSG_POS : NB_MSG + MSG_POS + 3].copy()
+    if pol == STALE_PREDICT and np.any(rows[:, NB_AGE] > 0):  # X_j + age T V_j
+        h = np.where(rows[:, NB_AGE] > 0, rows[:, NB_AGE] * par[P_PERIOD], 0.0)
+        pos += h[:, None] * rows[:, NB_MSG + MSG_VEL : NB_MSG + MSG_VEL + 3]
     measvel = par[P_MEASVEL] > 0.5
-    if measvel:
-        gv = agent_guidance(0, inbox[:, NB_MSG + MSG_VEL : NB_MSG + MSG_VEL + 3], ids, np.zeros_like(offs), lead, ref[1, :3] if lead else None)
-    else:
+    if rows.shape[0] == 0 and not lead:  # nothing left: hold the last guidance
+        gp = np.zeros(3) if gp_last is None else np.array(gp_last, dtype=float)
         gv = np.zeros(3)
+    else:
+        # eq. (30) with the formation as agent i knows it: its own d_i0 (row 0) and the d_j0 of its neighbours
+        offs = np.vstack([par[P_OFF : P_OFF + 3][None], rows[:, NB_OFF : NB_OFF + 3]])
+        ids = np.arange(1, rows.shape[0] + 1)
+        gp = agent_guidance(0, pos, ids, offs, lead, ref[0, :3] if lead else None)
+        if measvel:
+            gv = agent_guidance(0, rows[:, NB_MSG + MSG_VEL : NB_MSG + MSG_VEL + 3], ids, np.zeros_like(offs), lead, ref[1, :3] if lead else None)
+        else:
+            gv = np.zeros(3)
     zconst = par[P_ZCONST] > 0.5
     if zconst:  # sec. 4: Z^d constant and known
         gp[2] = par[P_ZD]
@@ -837,7 +946,7 @@ def agent_step_numpy(
 
     msg[MSG_POS : MSG_POS + 3] = y[0:3]
     msg[MSG_VEL : MSG_VEL + 3] = y[3:6]
-    g, f, yaw, zu = agent_feedforward_numpy(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, XI, nb_est, nb_age, phi_pows, msg_est)
+    g, f, yaw, zu = agent_feedforward_numpy(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, XI, nb_est, nb_age, phi_pows, msg_est, gp_last=np.array(gp, dtype=float))
     ctrl = builtin_law_numpy(par) if controller is None else controller
     cmd = np.asarray(ctrl.update(t, np.asarray(y, dtype=float)[None], Guidance(g[None], f[None], yaw[None])), dtype=float)[0]
     u[:] = apply_limits_numpy(cmd, par)

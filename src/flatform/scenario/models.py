@@ -13,6 +13,7 @@ A scenario has these sections (the same names as the TOML file sections):
 ``estimator``   the distributed reference estimator of ``feedforward.mode = "distributed-reference"`` (issue 13)
 ``sensors``     measurement noise, neighbour-velocity measurement
 ``sim``         duration, physics step, control period, recording, seed, divergence limit
+``faults``      sensing and communication faults: link delay / jitter / loss, sensor faults, events (off when absent)
 
 Validation happens in two stages, both raising errors that name the field path
 (``formation.offsets[3]``, ``graph.edges[2]``, ``team.vehicle.mass``):
@@ -71,6 +72,7 @@ from ..control.geometric import GeometricGains
 from ..errors import FlatformError
 from ..vehicle import QuadrotorParams
 from .build import VEHICLE_FIELDS, BuiltScenario, build_scenario
+from .faults_model import FaultsModel, check_faults
 from .paths import (
     FieldError,
     check_agent_id,
@@ -913,6 +915,7 @@ class Scenario(_Model):
     estimator: EstimatorModel = EstimatorModel()
     sensors: SensorModel = SensorModel()
     sim: SimModel = SimModel()
+    faults: FaultsModel | None = None  # sensing and communication faults (issue 14), off when absent
 
     @model_validator(mode="after")
     def _cross(self) -> "Scenario":
@@ -1057,6 +1060,8 @@ def _check_cross(sc: Scenario) -> None:
             "raise sim.record_every, set sim.record_estimates = false or shorten sim.duration",
             sc.sim.record_every,
         )
+    if sc.faults is not None:  # agent ids, edges and times of the faults section
+        check_faults(sc)
     # observer / sensors consistency (the observer needs the guidance velocity)
     if sc.observer.measured == "position-velocity" and not sc.sensors.neighbor_velocity and sc.feedforward.mode in ("observer", "observer-saturated"):
         raise FieldError(

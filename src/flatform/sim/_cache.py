@@ -45,9 +45,11 @@ DEPENDENCIES = (
     "sim/_sincos.py",
     "sim/_physics.py",
     "sim/_driver.py",
+    "sim/_driver_faults.py",
+    "faults/timeline.py",
 )
 #: the modules whose cached dispatchers are flushed together
-KERNEL_MODULES = ("flatform.sim._driver", "flatform.sim._physics", "flatform.sim._sincos", "flatform.agent", "flatform.estimation.consensus")
+KERNEL_MODULES = ("flatform.sim._driver", "flatform.sim._driver_faults", "flatform.sim._physics", "flatform.sim._sincos", "flatform.agent", "flatform.estimation.consensus")
 STAMP_NAME = "flatform-kernels-dependencies.sha256"
 
 

@@ -275,6 +275,7 @@ def _advance_impl(
 advance_serial = nb.njit(**NUMBA_OPTS)(named_copy(_advance_impl, "advance_serial"))
 advance_parallel = nb.njit(parallel=True, **NUMBA_OPTS)(named_copy(_advance_impl, "advance_parallel"))
 
+from . import _driver_faults  # noqa: E402,F401  (the kernel with faults, issue 14: flushed and healed with these)
 
 if NUMBA_CACHE:
     flush_if_dependencies_changed()

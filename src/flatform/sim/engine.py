@@ -25,7 +25,7 @@ from ..control.base import Controller
 from ..errors import ParameterError
 from ..results import ExitStatus, Result
 from ..scenario import BuiltScenario, Scenario
-from . import _driver
+from . import _driver, _driver_faults
 from ._layout import LANE_QUANTUM, STATUS_DIVERGED_NONFINITE, STATUS_RUNNING
 from .numpy_backend import run_numpy, true_position_derivatives
 from .setup import noise_std, team_arrays
@@ -213,6 +213,13 @@ class Simulator:
         par = s0.parallel == "on" or (s0.parallel == "auto" and N >= PARALLEL_MIN_AGENTS)
         kernel = _driver.advance_parallel if par else _driver.advance_serial
         chunk = max(1, min(self.n_steps, CHUNK_AGENT_STEPS // max(N * self.n_sub, 1)))
+        # ---- faults (issue 14): a separate kernel and its per-chunk arrays, only with a faults section ----
+        plan = self._fault_plan()
+        if plan is not None:
+            kernel = _driver_faults.advance_faults_parallel if par else _driver_faults.advance_faults_serial
+            fault_state = plan.kernel_state(P, X)  # MRING, MEAS, QSTEP, MEVERY, PW, GPM, LAND
+            chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 12 * 8)))
+        # ---- end faults ----
         if noisy:
             chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 12 * 8)))
         if stream_to is not None:
@@ -255,6 +262,8 @@ class Simulator:
                     NOISE = np.concatenate([rngs[r].standard_normal((m, n, 12)) * std[r] for r in range(R)], axis=1)
                 else:
                     NOISE = np.zeros((0, N, 12))
+                if plan is not None:
+                    AGE, MODE, SADD = plan.chunk(k, m)
                 off = 0  # steps of this chunk done (a failure returns early; the rest of its noise is kept)
                 while off < m:
                     code, done, nrec = _jit.call_healing(
@@ -291,6 +300,7 @@ class Simulator:
                         FAIL,
                         n < LANE_QUANTUM,
                         FROZEN,
+                        *(() if plan is None else (AGE[off:], MODE[off:], SADD[off:] if SADD.shape[0] else SADD, *fault_state)),
                     )
                     written += nrec
                     k += done
@@ -354,7 +364,7 @@ class Simulator:
                     zl[FROZEN != 0] = np.nan
                 stream.append(np.array([t_end]), X[None], U[None], gpl[None], ffl[None] if rec_est else None, zl[None] if rec_est else None)
             wall = _time.perf_counter() - t_wall
-            return stream.finish(status, reason, wall, runs)
+            return self._with_faults(stream.finish(status, reason, wall, runs), plan, run_t_end, run_status, FAIL)
         wall = _time.perf_counter() - t_wall
         # final state sample (its input row is the last applied input)
         REC_X[written] = X
@@ -377,7 +387,7 @@ class Simulator:
             written -= 1
         ff = REC_FF[:written] if rec_est else None
         z = REC_Z[:written] if rec_est else None
-        return make_result(
+        res = make_result(
             self,
             times,
             REC_X[:written],
@@ -390,11 +400,38 @@ class Simulator:
             wall,
             runs,
         )
+        return self._with_faults(res, plan, run_t_end, run_status, FAIL)
+
+    # ---- faults (issue 14) ------------------------------------------------------------
+    def _fault_plan(self):
+        """The batch's :class:`~flatform.faults.FaultPlan`, or None when no run has a ``faults`` section."""
+        if all(b.scenario.faults is None for b in self.built):
+            return None
+        from ..faults import FaultPlan
+
+        return FaultPlan(self.built, self.dt_ctrl)
+
+    def _with_faults(self, res: Result, plan, t_end, status, fail) -> Result:
+        """``res`` with the runs' fault events and message counts in its attributes (a divergence is an event too)."""
+        if plan is None:
+            return res
+        plan.divergences = [
+            (r, float(t_end[r]), [int(i) % self.n_agents for i in np.flatnonzero(fail[r * self.n_agents : (r + 1) * self.n_agents])])
+            for r in range(self.n_runs)
+            if status[r] == ExitStatus.DIVERGED
+        ]
+        res.dataset.attrs.update(plan.attrs(t_end))
+        return res
 
     # ---------------------------------------------------------------------------------
     def _run_numpy(self) -> Result:
         """Reference backend: see :func:`flatform.sim.numpy_backend.run_numpy`."""
-        return run_numpy(self)
+        res = run_numpy(self)
+        plan = getattr(self, "_numpy_fault_plan", None)
+        if plan is None:
+            return res
+        t_end = float(res.dataset.attrs.get("t_end_s", res.dataset["time"].values[-1]))
+        return self._with_faults(res, plan, [t_end], [res.status], np.zeros(self.n_agents, dtype=np.int64))
 
 
 def simulate(

@@ -143,12 +143,30 @@ def run_numpy(sim: Any) -> Result:
     k = 0
     msg = np.empty((n, A.MSG_LEN))
     gp = np.empty((n, 3))
+    # ---- faults (issue 14): the same plan as the compiled backend's, drawn at once ----
+    plan = sim._numpy_fault_plan = sim._fault_plan()
+    if plan is not None:
+        from ..faults import MODE_FALL, MODE_LAND, MODE_NORMAL, quantize
+
+        MRING, MEAS, QSTEP, MEVERY, PW, gp, LAND = plan.kernel_state(P, x)
+        AGE, MODE, SADD = plan.chunk(0, sim.n_steps)
+    # ---- end faults ----
     ff = np.empty((n, 4, 3))
     zrec = np.empty((n, 3, 5))
     try:
         for k in range(sim.n_steps):
             t = k * sim.dt_ctrl
             meas = x + (rng.standard_normal((1, n, 12))[0] * std if noisy else 0.0)
+            if plan is not None:  # sensor faults, the measurement rate (held between), the modes
+                new = quantize(meas + SADD[k] if SADD.shape[0] else meas, QSTEP)
+                MEAS[:] = np.where((k % MEVERY == 0)[:, None], new, MEAS)
+                meas = MEAS.copy()
+                MRING[k % plan.n_ring] = meas[:, : A.MSG_LEN]
+                md = MODE[k]
+                PW[:, A.P_LEADER] = np.where(md == MODE_NORMAL, P[:, A.P_LEADER], 0.0)
+                land = md == MODE_LAND
+                PW[:, A.P_ZCONST] = np.where(land, 1.0, P[:, A.P_ZCONST])
+                PW[:, A.P_ZD] = np.where(land, np.maximum(LAND[:, 1], gp[:, 2] - LAND[:, 0] * sim.dt_ctrl), P[:, A.P_ZD])
             for i in range(n):  # the messages of this period (no link delay)
                 msg[i, A.MSG_POS : A.MSG_POS + 3] = meas[i, 0:3]
                 msg[i, A.MSG_VEL : A.MSG_VEL + 3] = meas[i, 3:6]
@@ -160,11 +178,21 @@ def run_numpy(sim: Any) -> Result:
                 nb = np.empty((len(js), A.NB_LEN))
                 nb[:, A.NB_MSG : A.NB_MSG + A.MSG_LEN] = msg[js]
                 nb[:, A.NB_OFF : A.NB_OFF + 3] = P[js, A.P_OFF : A.P_OFF + 3]  # d_j0, known to i
-                args = (t, k, meas[i], nb, REF[k], P[i], AD[i], BD[i], Z[i], der[js])
-                if dist:  # neighbour j's estimate of step k - d (age d), from the sources only
+                nb[:, A.NB_AGE] = 0.0  # every message of this period (flatform.faults replaces the rows)
+                la = np.zeros(len(js), dtype=np.int64)
+                if plan is not None:  # the rows of the link model: the message of step k - age
+                    if md[i] == MODE_FALL:
+                        u_new[i] = 0.0
+                        continue
+                    la = AGE[k, ip[i] : ip[i + 1]] if md[i] == MODE_NORMAL else np.full(len(js), -1, dtype=np.int64)
+                    nb[:, A.NB_MSG : A.NB_MSG + A.MSG_LEN] = np.where((la >= 0)[:, None], MRING[(k - la) % plan.n_ring, js], 0.0)
+                    nb[:, A.NB_AGE] = la
+                args = (t, k, meas[i], nb, REF[k], P[i] if plan is None else PW[i], AD[i], BD[i], Z[i], der[js])
+                if dist:  # neighbour j's estimate of step k - d - link age (age d + link age), from the sources only
                     d = int(P[i, A.P_EDELAY])
-                    nb_est = ring[(k - d) % n_ring, js]
-                    nb_age = np.where((src[i] != 0) & (k >= d), d, -1).astype(np.int64)
+                    ok = (src[i] != 0) & (la >= 0) & (k >= d + la) & ~((P[i, A.P_STALE] == A.STALE_DROP) & (la > 0))
+                    nb_est = ring[(k - d - la) % n_ring, js]
+                    nb_age = np.where(ok, d + la, -1).astype(np.int64)
                     est = (XI[i], nb_est, nb_age, PHI, ring[k % n_ring, i])
                 else:
                     est = A.empty_estimator_arrays(len(js))
@@ -189,7 +217,8 @@ def run_numpy(sim: Any) -> Result:
             if not np.all(np.isfinite(x)):
                 status, reason = ExitStatus.DIVERGED, f"non-finite state at t = {(k + 1) * sim.dt_ctrl:.3f} s"
                 break
-            if np.any(np.cos(x[:, 6]) * np.cos(x[:, 7]) < tilt_cos):
+            checked = np.ones(n, dtype=bool) if plan is None else MODE[k] != MODE_FALL  # a fallen agent is out of the checks
+            if np.any((np.cos(x[:, 6]) * np.cos(x[:, 7]) < tilt_cos) & checked):
                 status, reason = ExitStatus.DIVERGED, f"tilt beyond {sc.sim.tilt_limit_deg} deg at t = {(k + 1) * sim.dt_ctrl:.3f} s"
                 break
             bar.update(k + 1)

@@ -36,6 +36,7 @@ __all__ = [
 _LAWS = {"exact": A.LAW_EXACT, "small-angle": A.LAW_SMALL, "cascaded": A.LAW_CASCADED, "geometric": A.LAW_GEOMETRIC}
 _FF = {"none": A.FF_NONE, "observer": A.FF_OBSERVER, "observer-saturated": A.FF_SATURATED, "ideal": A.FF_IDEAL, "distributed-reference": A.FF_DISTRIBUTED}
 _HOLD = {"sample": 0, "mean": 1}  # flatform.estimation.HOLD_SAMPLE, HOLD_MEAN
+_STALE = {"hold": A.STALE_HOLD, "predict": A.STALE_PREDICT, "drop": A.STALE_DROP}  # faults.stale_policy
 
 
 def param_row(
@@ -118,6 +119,7 @@ def param_row(
     P[A.P_GKR : A.P_GKR + 3] = J * np.asarray(gg.kR)
     P[A.P_GKW : A.P_GKW + 3] = J * np.asarray(gg.kOmega)
     P[A.P_GOMD] = 1.0 if gg.angular_feedforward == "flatness" else 0.0
+    P[A.P_STALE] = A.STALE_PREDICT if sc.faults is None else _STALE[sc.faults.stale_policy]
     return P
 
 
@@ -316,7 +318,8 @@ def estimator_layout(built: Sequence[BuiltScenario]) -> tuple[tuple[int, int], i
     if len(orders) > 1:
         raise ParameterError(f"the runs of a batch estimate estimator.orders = {sorted(orders)}; a batch needs one value")
     n_axes = 3 if any(s.formation.altitude_guidance != "constant" for s in dist) else 2
-    return (n_axes, orders.pop()), max(s.estimator.delay_periods for s in dist)
+    # with faults the estimate messages ride the links: up to faults.max_age_periods more
+    return (n_axes, orders.pop()), max(s.estimator.delay_periods + (s.faults.max_age_periods if s.faults is not None else 0) for s in dist)
 
 
 def team_arrays(built: Sequence[BuiltScenario], n_steps: int, dt_ctrl: float) -> TeamArrays:
