@@ -946,7 +946,9 @@ def agent_step_numpy(
 
     msg[MSG_POS : MSG_POS + 3] = y[0:3]
     msg[MSG_VEL : MSG_VEL + 3] = y[3:6]
-    g, f, yaw, zu = agent_feedforward_numpy(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, XI, nb_est, nb_age, phi_pows, msg_est, gp_last=np.array(gp, dtype=float))
+    g, f, yaw, zu = agent_feedforward_numpy(
+        t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, XI, nb_est, nb_age, phi_pows, msg_est, gp_last=np.array(gp, dtype=float)
+    )
     ctrl = builtin_law_numpy(par) if controller is None else controller
     cmd = np.asarray(ctrl.update(t, np.asarray(y, dtype=float)[None], Guidance(g[None], f[None], yaw[None])), dtype=float)[0]
     u[:] = apply_limits_numpy(cmd, par)

@@ -208,7 +208,10 @@ class FaultPlan:
         ev = [e for e in ru["timeline"].events if t_end is None or e["t"] <= t_end + 1e-12]
         ev += [{"t": t, "kind": "divergence", "agents": ag} for rr, t, ag in self.divergences if rr == r]
         L = ru["links"]
-        per = {f"{int(s)}->{int(rc)}": {"sent": int(L.sent[jj]), "lost": int(L.lost[jj]), "late": int(L.late[jj])} for jj, (rc, s) in enumerate(zip(ru["recv"], ru["send"]))}
+        per = {
+            f"{int(s)}->{int(rc)}": {"sent": int(L.sent[jj]), "lost": int(L.lost[jj]), "late": int(L.late[jj])}
+            for jj, (rc, s) in enumerate(zip(ru["recv"], ru["send"]))
+        }
         msgs = {"sent": int(L.sent.sum()), "lost": int(L.lost.sum()), "late": int(L.late.sum()), "per_link": per}
         return ev, msgs
 

@@ -174,7 +174,28 @@ def _metrics_tables(m: dict[str, Any]) -> str:
             i, j = (int(x) for x in e.split("-"))
             out.append(f"<tr><td>{i}-{j}</td><td>{_fmt(d.get('desired_m'))}</td><td>{_fmt(d.get('rms_m'))}</td><td>{_fmt(d.get('max_m'))}</td></tr>")
         out.append("</table></details>")
+    out.extend(_faults_html(m))
     return "\n".join(out)
+
+
+def _faults_html(m: dict[str, Any]) -> list[str]:
+    """Events (with their times) and message counts of a run with a ``faults`` section (issue 14)."""
+    if "events" not in m:
+        return []
+    out = ["<h3>Fault events</h3>"]
+    if m["events"]:
+        out.append("<table><tr><th>t [s]</th><th>event</th><th>agents (0-based)</th></tr>")
+        for e in m["events"]:
+            kind = e["kind"] + (f" ({e['mode']})" if "mode" in e else "")
+            what = {"leaderless": "lost their leader", "leader-regained": "have a leader again"}.get(e["kind"], "")
+            out.append(f"<tr><td>{_fmt(e['t'])}</td><td>{html.escape(kind)}</td><td>{html.escape(', '.join(map(str, e['agents'])))} {what}</td></tr>")
+        out.append("</table>")
+    else:
+        out.append("<p>none</p>")
+    msg = m.get("messages") or {}
+    if "sent" in msg:
+        out.append(f"<p>messages: {msg['sent']} sent, {msg['lost']} lost, {msg['late']} late (delivered with jitter).</p>")
+    return out
 
 
 def _analysis_of(sc: Scenario, analysis: Any) -> Any:

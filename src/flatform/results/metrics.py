@@ -226,7 +226,9 @@ def compute_metrics(ds: xr.Dataset, settle_time: float | None = None, reference:
       None if it never does or the run did not complete (:func:`formation_settle_time`);
     - ``max_tilt_deg``; ``saturation_fraction`` (samples with any input at a limit);
     - ``feedforward_source`` and ``law`` (:func:`feedforward_source`);
-    - ``exit_status``, ``exit_reason``, ``t_end_s``.
+    - ``exit_status``, ``exit_reason``, ``t_end_s``;
+    - with a ``faults`` section: ``events`` (each ``t`` s, ``kind``, ``agents``) and in
+      ``messages`` the totals ``sent``, ``lost``, ``late`` and ``per_link`` (``"i->j"``).
     """
     sc = json.loads(ds.attrs["scenario"])
     if settle_time is None:
@@ -317,6 +319,9 @@ def compute_metrics(ds: xr.Dataset, settle_time: float | None = None, reference:
     msgs = estimator_messages(sc, n, edges)
     if msgs is not None:
         out["messages"] = msgs
+    if "fault_events" in ds.attrs:  # faults (issue 14): events, and message counts sent / lost / late (flatform.faults)
+        out["events"] = json.loads(ds.attrs["fault_events"])
+        out["messages"] = {**out.get("messages", {}), **json.loads(ds.attrs.get("fault_messages", "{}"))}
     for i in range(n):
         out["per_agent"][str(i)] = {
             "formation_error_rms_m": rms(e_xy[valid, i]),

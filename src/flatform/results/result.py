@@ -320,6 +320,11 @@ class Result:
             ds.attrs["exit_reason"] = str(full["exit_reason"].values[k])
             ds.attrs["t_end_s"] = float(full["t_end"].values[k])
             ds = ds.drop_vars([v for v in ("exit_status", "exit_reason", "t_end") if v in ds.variables])
+        if full.attrs.get("fault_runs"):  # faults (issue 14): run k's events and message counts
+            fr = json.loads(full.attrs["fault_runs"])[k]
+            ds.attrs.pop("fault_runs", None)
+            if fr is not None:
+                ds.attrs["fault_events"], ds.attrs["fault_messages"] = json.dumps(fr["events"]), json.dumps(fr["messages"])
         out = Result(ds)
         if self._references is not None:
             out._references = (self._references[k],)

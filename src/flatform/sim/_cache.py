@@ -49,7 +49,14 @@ DEPENDENCIES = (
     "faults/timeline.py",
 )
 #: the modules whose cached dispatchers are flushed together
-KERNEL_MODULES = ("flatform.sim._driver", "flatform.sim._driver_faults", "flatform.sim._physics", "flatform.sim._sincos", "flatform.agent", "flatform.estimation.consensus")
+KERNEL_MODULES = (
+    "flatform.sim._driver",
+    "flatform.sim._driver_faults",
+    "flatform.sim._physics",
+    "flatform.sim._sincos",
+    "flatform.agent",
+    "flatform.estimation.consensus",
+)
 STAMP_NAME = "flatform-kernels-dependencies.sha256"
 
 

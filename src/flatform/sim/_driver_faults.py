@@ -299,4 +299,3 @@ def _advance_faults_impl(
 
 advance_faults_serial = nb.njit(**NUMBA_OPTS)(named_copy(_advance_faults_impl, "advance_faults_serial"))
 advance_faults_parallel = nb.njit(parallel=True, **NUMBA_OPTS)(named_copy(_advance_faults_impl, "advance_faults_parallel"))
-
