@@ -37,6 +37,7 @@ def _inputs(law, mode, leader, rng, **over):
     n_nb = int(rng.integers(1 if not leader else 0, 4))
     y = np.concatenate([rng.normal(0, 1, 3), rng.normal(0, 0.3, 3), rng.normal(0, 0.15, 3), rng.normal(0, 0.3, 3)])
     nb = rng.normal(0, 1, (n_nb, A.NB_LEN))
+    nb[:, A.NB_AGE] = 0.0  # every message of this period (ages and the stale policy: tests/test_faults.py)
     ref = rng.normal(0, 1, (5, 4))
     Z = rng.normal(0, 0.5, (3, 5))
     nb_der = rng.normal(0, 1, (n_nb, 5, 3))
@@ -168,6 +169,6 @@ def test_a_neighbours_estimate_changes_the_command_only_when_it_is_used():
 def test_layout_constants_are_consistent():
     cols = [v for k, v in vars(A).items() if k.startswith("P_") and isinstance(v, int)]
     assert max(cols) < A.NP and len(set(cols)) == len(cols)
-    assert A.NB_OFF == A.NB_MSG + A.MSG_LEN and A.NB_LEN == A.MSG_LEN + 3
+    assert A.NB_OFF == A.NB_MSG + A.MSG_LEN and A.NB_AGE == A.NB_OFF + 3 and A.NB_LEN == A.MSG_LEN + 4
     assert A.MSG_VEL + 3 <= A.MSG_LEN
     assert A.MSG_EST == A.MSG_LEN  # the estimate part follows the fixed part

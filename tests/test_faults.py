@@ -283,3 +283,67 @@ def test_bad_faults_input_exits_2_naming_the_field(tmp_path, capsys, path, value
     assert rc == 2, err
     assert path in err and "Traceback" not in err
     assert len(err.strip().splitlines()) <= 2
+
+
+# ---- the analysis: a constant link delay in the linear team model ------------------------------
+def _delay_base(**over):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_analysis import _hover as hover_linear
+
+    from flatform.scenario.models import DEFAULT_CONTROLLER_BANDWIDTH, DEFAULT_OBSERVER_BANDWIDTH
+
+    return hover_linear(
+        **{
+            "controller.gains.preset": "bandwidth",
+            "controller.gains.bandwidth": DEFAULT_CONTROLLER_BANDWIDTH,
+            "observer.gains": "bandwidth",
+            "observer.bandwidth": DEFAULT_OBSERVER_BANDWIDTH,
+            "feedforward.mode": "observer",
+            **over,
+        }
+    )
+
+
+def test_zero_delay_is_the_sampled_team_model():
+    from flatform.analysis.delay import delayed_mode_matrix
+    from flatform.analysis.model import _local, _mode_matrices, agent_loop, observer_gain
+
+    sc = _delay_base()
+    loc = _local(agent_loop(sc, "x", observer_gain(sc)), True)
+    for w in (-0.9, 0.0, 0.4, 0.91):
+        np.testing.assert_allclose(delayed_mode_matrix(loc, w, 0, 0.02, True), _mode_matrices(loc, np.array([w]))[0], rtol=1e-12, atol=1e-15)
+    # a delay adds 2 states per period, and a zero-coupling mode does not see it
+    A5 = delayed_mode_matrix(loc, 0.0, 5, 0.02, False)
+    assert A5.shape == (loc["Ax"].shape[0] + 10,) * 2
+    nx = loc["Ax"].shape[0]
+    np.testing.assert_allclose(A5[:nx, :nx], _mode_matrices(loc, np.array([0.0]))[0], rtol=1e-12, atol=1e-15)
+    assert not A5[:nx, nx:].any()  # w = 0: the delayed messages do not enter
+    # the register is a pure shift of the agent's own [X, X']: nilpotent block
+    S = A5[nx:, nx:]
+    assert not np.linalg.matrix_power(S, 5).any()
+
+
+def test_a_link_delay_destabilizes_as_the_analysis_says_and_the_simulator_grows_at_that_rate():
+    from flatform.analysis import analyze
+
+    a0 = analyze(_delay_base(), bounds=False).to_dict()
+    assert a0["network"]["stable"] and "link_delay" not in a0["network"]
+    sc = _delay_base(**{"faults.delay_periods": 5, "faults.stale_policy": "hold", "sim.duration": 80.0})
+    a = analyze(sc, bounds=False).to_dict()
+    ld = a["network"]["link_delay"]
+    assert not ld["stable"] and ld["spectral_radius"] == pytest.approx(1.0026627, abs=1e-6)
+    assert any(w.startswith("faults.delay_periods: ") and "UNSTABLE" in w for w in a["warnings"])
+    # 3 periods: barely unstable; 1 period: stable
+    assert analyze(_delay_base(**{"faults.delay_periods": 1}), bounds=False).to_dict()["network"]["link_delay"]["stable"]
+    res = simulate(sc)
+    assert res.status == "completed"
+    # the unstable mode (w = -0.913 of the paper ring, ~19.7 rad/s) takes over once the stable ones have decayed
+    t = res.time
+    e = np.abs(res.dataset["formation_error"].values[:, :, :2]).max(axis=(1, 2))
+    edges = np.arange(50.0, 80.0, 1.0)
+    env = np.array([e[(t >= lo) & (t < lo + 1.0)].max() for lo in edges])
+    rate = np.polyfit(edges + 0.5, np.log(env), 1)[0]
+    assert rate == pytest.approx(ld["discrete_rate_per_s"], rel=0.15)

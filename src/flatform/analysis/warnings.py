@@ -133,6 +133,13 @@ def collect_warnings(sc: Scenario, ap: dict[str, Any], op: dict[str, Any], net: 
                 f"sim.control_period: the continuous-time team model is unstable on {_AXIS_LABEL[a]} (max Re {pa['max_real_part']:+.5g} 1/s) "
                 f"although the sampled loop at T = {net['control_period_s']:g} s is stable"
             )
+    ld = net.get("link_delay")  # faults.delay_periods (issue 14, flatform.analysis.delay)
+    if ld and not ld["stable"]:
+        w.append(
+            f"faults.delay_periods: with every neighbour message {ld['delay_periods']} period(s) late the team's loop is predicted UNSTABLE: "
+            f"sampled-data spectral radius {ld['spectral_radius']:.6g} (growth {ld['discrete_rate_per_s']:+.4g} 1/s, stale_policy "
+            f"{ld['stale_policy']!r}); shorten the delay, slow the loops down or use stale_policy = 'predict'"
+        )
     est = net.get("estimator")
     if est and not est["stable"]:
         w.append(

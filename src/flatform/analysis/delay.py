@@ -1,0 +1,117 @@
+"""A constant link delay in the linear team model (issue 14, ``faults.delay_periods``).
+
+With every neighbour message d control periods old, the guidance (30) of agent i at step k
+is built from ``s_j(k - d)``, s = [X, X'] (position and velocity the neighbour sent), and under
+``faults.stale_policy = "predict"`` from ``P_d s_j(k - d)`` with ``P_d = [[1, d T], [0, 1]]``
+(X_j + d T V_j, the velocity held); "hold" uses s_j(k - d) as it is (P_d = I). In G-bar's
+modes (:mod:`flatform.analysis.model`) each mode w of W = I - G-bar gets a shift register of
+the agent's own sent messages::
+
+    x(k+1)   = (Ax + Bu Kx') x(k) + (Bu Ks + Es) E2 w P_d s_d(k)
+    s_1(k+1) = Ms x(k),   s_m(k+1) = s_{m-1}(k)   (m = 2..d)
+
+where ``Kx' = Kx + w Ks E_r Msig`` and E_r keeps the undelayed orders 2..4 (the ``ideal``
+oracle reads the neighbours' true derivatives, not their messages). The leader term l_i r is
+local (not delayed) and does not change stability. d = 0 gives the sampled model of
+:func:`flatform.analysis.model._mode_matrices` exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .jsonsafe import finite_or_none
+
+__all__ = ["delayed_mode_matrix", "link_delay_analysis"]
+
+
+def delayed_mode_matrix(loc: dict[str, np.ndarray], w: float, d: int, T: float, predict: bool) -> np.ndarray:
+    """Closed-loop matrix of one mode w of the sampled team model with a d-period message delay.
+
+    Parameters
+    ----------
+    loc : dict
+        The discrete agent blocks of :func:`flatform.analysis.model._local` (``discrete=True``).
+    w : float
+        Eigenvalue of W = I - G-bar (mode).
+    d : int
+        Delay, control periods (>= 0).
+    T : float
+        Control period, s.
+    predict : bool
+        The receiver extrapolates the position over the delay with the sent velocity.
+
+    Returns
+    -------
+    ndarray, shape (nx + 2 d, nx + 2 d)
+    """
+    Ax, Bu, Es, Kx, Ks, M = loc["Ax"], loc["Bu"], loc["Es"], loc["Kx"], loc["Ks"], loc["Msig"]
+    nx = Ax.shape[0]
+    Mr = M.copy()
+    Mr[:2] = 0.0  # orders 2..4 (the ideal oracle) are not messages
+    Ms = M[:2]  # the agent's own message [X, X']
+    A0 = Ax + Bu @ (Kx + w * (Ks @ Mr)) + w * (Es @ Mr)
+    G = (Bu @ Ks + Es)[:, :2]  # how the neighbours' [X, X'] average enters
+    if d == 0:
+        return A0 + w * (G @ Ms)
+    Pd = np.array([[1.0, d * T], [0.0, 1.0]]) if predict else np.eye(2)
+    n = nx + 2 * d
+    A = np.zeros((n, n))
+    A[:nx, :nx] = A0
+    A[:nx, nx + 2 * (d - 1) :] = w * (G @ Pd)
+    A[nx : nx + 2, :nx] = Ms
+    for m in range(1, d):
+        A[nx + 2 * m : nx + 2 * m + 2, nx + 2 * (m - 1) : nx + 2 * m] = np.eye(2)
+    return A
+
+
+def link_delay_analysis(sc: Any, loops: dict[str, Any], w: np.ndarray, axes: list[str]) -> dict[str, Any]:
+    """Stability of the sampled team loop with ``faults.delay_periods`` on every link.
+
+    Parameters
+    ----------
+    sc : Scenario
+        With a ``faults`` section.
+    loops : dict
+        Axis -> :class:`~flatform.analysis.model.AgentLoop`.
+    w : ndarray
+        The modes of W (:func:`~flatform.analysis.model.gbar_mode_values`).
+    axes : list of str
+        The networked axes to analyse.
+
+    Returns
+    -------
+    dict
+        ``delay_periods``, ``stale_policy``, ``stable``, ``spectral_radius``,
+        ``discrete_rate_per_s`` (log(rho) / T, 1/s), ``per_axis`` (the same per axis), ``notes``.
+    """
+    from .model import _local, _unique
+
+    f = sc.faults
+    d = int(f.delay_periods)
+    T = float(sc.sim.control_period)
+    predict = f.stale_policy == "predict"
+    vals, _ = _unique(np.asarray(w, dtype=float))
+    per: dict[str, Any] = {}
+    for a in axes:
+        loc = _local(loops[a], True)
+        rho = max(float(np.max(np.abs(np.linalg.eigvals(delayed_mode_matrix(loc, float(v), d, T, predict))))) for v in vals)
+        per[a] = {"stable": rho < 1.0, "spectral_radius": rho, "discrete_rate_per_s": finite_or_none(math.log(rho) / T) if rho > 0 else None}
+    rho = max(p["spectral_radius"] for p in per.values())
+    notes = [
+        f"every neighbour message {d} period(s) old ({d * T:g} s), "
+        + ("extrapolated over its age with the sent velocity (stale_policy 'predict')" if predict else "used as it is (stale_policy 'hold')"),
+        "loss, jitter, per-link overrides and events are not in this linear model",
+    ]
+    return {
+        "delay_periods": d,
+        "stale_policy": f.stale_policy,
+        "stable": all(p["stable"] for p in per.values()),
+        "spectral_radius": rho,
+        "discrete_rate_per_s": finite_or_none(math.log(rho) / T) if rho > 0 else None,
+        "per_axis": per,
+        "notes": notes,
+    }
