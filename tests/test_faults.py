@@ -3,6 +3,7 @@ renormalized, topology events, both backends, bad input."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -347,3 +348,14 @@ def test_a_link_delay_destabilizes_as_the_analysis_says_and_the_simulator_grows_
     env = np.array([e[(t >= lo) & (t < lo + 1.0)].max() for lo in edges])
     rate = np.polyfit(edges + 0.5, np.log(env), 1)[0]
     assert rate == pytest.approx(ld["discrete_rate_per_s"], rel=0.15)
+
+
+def test_cli_run_lists_the_events_and_messages_in_metrics_json_and_the_report(tmp_path):
+    out = tmp_path / "o"
+    ev = '[{t = 0.4, kind = "link-break", edge = [0, 1]}, {t = 0.4, kind = "link-break", edge = [0, 3]}]'
+    rc = main(["run", "hover-circle", "--out", str(out), "--duration", "1.0", "--quiet", "--set", "faults.packet_loss=0.2", "--set", f"faults.events={ev}"])
+    assert rc == 0
+    m = json.loads((out / "metrics.json").read_text())["variants"]["run"]
+    assert {"t": 0.4, "kind": "leaderless", "agents": [1, 2, 3]} in m["events"]
+    assert m["messages"]["sent"] == 8 * 20 + 4 * 30 and 0 < m["messages"]["lost"] < m["messages"]["sent"]
+    assert "lost their leader" in (out / "report.html").read_text()

@@ -100,6 +100,8 @@ def _variant_metrics(res: Result) -> dict[str, Any]:
     keep["feedforward_source"], keep["law"] = m["feedforward_source"], m["law"]
     if "messages" in m:
         keep["messages"] = m["messages"]
+    if "events" in m:  # faults (issue 14)
+        keep["events"] = m["events"]
     return keep
 
 

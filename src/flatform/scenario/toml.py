@@ -466,4 +466,18 @@ tilt_limit_deg = 80.0     # the run stops as diverged beyond this tilt
 backend = "numba"         # numba | numpy
 parallel = "auto"         # auto | on | off
 settle_time = 20.0        # s: metrics "after settling" start here
+
+# Sensing and communication faults (off when absent; docs/FAULTS.md). Uncomment to use:
+# [faults]
+# seed = 0
+# packet_loss = 0.1        # Bernoulli loss of every message on every link
+# delay_periods = 1        # fixed link delay, control periods
+# jitter_periods = 0       # + uniform 0..jitter_periods per message
+# stale_policy = "predict" # predict | hold | drop: what a late message becomes
+# max_age_periods = 25     # an older message is not used
+# leaderless_rule = "hold" # hold | land: a component left without a leader
+# [[faults.events]]
+# t = 10.0                 # s
+# kind = "link-break"      # link-break | link-restore | agent-dropout (agent = i, mode = land | hover | fall)
+# edge = [0, 1]
 """
