@@ -68,19 +68,17 @@ def delayed_mode_matrix(loc: dict[str, np.ndarray], w: float, d: int, T: float, 
     return A
 
 
-def link_delay_analysis(sc: Any, loops: dict[str, Any], w: np.ndarray, axes: list[str]) -> dict[str, Any]:
+def link_delay_analysis(sc: Any, locs: dict[str, dict[str, np.ndarray]], w: np.ndarray) -> dict[str, Any]:
     """Stability of the sampled team loop with ``faults.delay_periods`` on every link.
 
     Parameters
     ----------
     sc : Scenario
         With a ``faults`` section.
-    loops : dict
-        Axis -> :class:`~flatform.analysis.model.AgentLoop`.
+    locs : dict
+        Networked axis -> its discrete agent blocks (``flatform.analysis.model._local``).
     w : ndarray
-        The modes of W (:func:`~flatform.analysis.model.gbar_mode_values`).
-    axes : list of str
-        The networked axes to analyse.
+        The distinct modes of W = I - G-bar.
 
     Returns
     -------
@@ -88,16 +86,13 @@ def link_delay_analysis(sc: Any, loops: dict[str, Any], w: np.ndarray, axes: lis
         ``delay_periods``, ``stale_policy``, ``stable``, ``spectral_radius``,
         ``discrete_rate_per_s`` (log(rho) / T, 1/s), ``per_axis`` (the same per axis), ``notes``.
     """
-    from .model import _local, _unique
-
     f = sc.faults
     d = int(f.delay_periods)
     T = float(sc.sim.control_period)
     predict = f.stale_policy == "predict"
-    vals, _ = _unique(np.asarray(w, dtype=float))
+    vals = np.asarray(w, dtype=float)
     per: dict[str, Any] = {}
-    for a in axes:
-        loc = _local(loops[a], True)
+    for a, loc in locs.items():
         rho = max(float(np.max(np.abs(np.linalg.eigvals(delayed_mode_matrix(loc, float(v), d, T, predict))))) for v in vals)
         per[a] = {"stable": rho < 1.0, "spectral_radius": rho, "discrete_rate_per_s": finite_or_none(math.log(rho) / T) if rho > 0 else None}
     rho = max(p["spectral_radius"] for p in per.values())

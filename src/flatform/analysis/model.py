@@ -956,7 +956,7 @@ def network_analysis(sc: Scenario, built: BuiltScenario, L: np.ndarray, detail: 
     if sc.faults is not None and sc.faults.delay_periods > 0 and not dist and eff != "ideal" and sc.faults.stale_policy != "drop":
         from .delay import link_delay_analysis  # issue 14: the constant link delay of every neighbour message
 
-        out["link_delay"] = link_delay_analysis(sc, loops, w, [a for a in axes if a != "z" or not z_const])
+        out["link_delay"] = link_delay_analysis(sc, {a: _local(loops[a], True) for a in axes if a != "z" or not z_const}, _unique(w)[0])
     if dist:
         out["estimator"] = dict(per["x"]["estimator"])
     if detail and dist:
