@@ -359,3 +359,43 @@ def test_cli_run_lists_the_events_and_messages_in_metrics_json_and_the_report(tm
     assert {"t": 0.4, "kind": "leaderless", "agents": [1, 2, 3]} in m["events"]
     assert m["messages"]["sent"] == 8 * 20 + 4 * 30 and 0 < m["messages"]["lost"] < m["messages"]["sent"]
     assert "lost their leader" in (out / "report.html").read_text()
+
+
+def test_dropout_modes_land_and_hover_and_the_land_rule_of_a_leaderless_component():
+    T = 0.02
+    ev = [
+        {"t": 0.5, "kind": "agent-dropout", "agent": 2, "mode": "land"},
+        {"t": 0.5, "kind": "agent-dropout", "agent": 1, "mode": "hover"},
+    ]
+    sc = _hover(**{"sim.duration": 1.5, "faults.events": ev, "faults.land_speed": 1.0, "faults.land_altitude": 0.6})
+    res = simulate(sc)
+    assert res.status == "completed"
+    t = res.time
+    gp = res.dataset["guidance"].values
+    k0 = int(np.searchsorted(t, 0.5))
+    # land: the altitude guidance steps down by land_speed T per period to land_altitude, the planar one is held
+    z = gp[k0 - 1 :, 2, 2]
+    np.testing.assert_allclose(z[1:-1], np.maximum(0.6, z[0] - 1.0 * T * np.arange(1, z.size - 1)), atol=1e-12)
+    np.testing.assert_array_equal(gp[k0:-1, 2, :2], np.broadcast_to(gp[k0 - 1, 2, :2], gp[k0:-1, 2, :2].shape))
+    # hover: the whole guidance is held
+    np.testing.assert_array_equal(gp[k0:-1, 1], np.broadcast_to(gp[k0 - 1, 1], gp[k0:-1, 1].shape))
+    # agents 1 and 2 gone from the paper ring 0-1-2-3-0: 3 keeps its leader through 0-3
+    assert [e["kind"] for e in res.metrics()["events"]] == ["agent-dropout", "agent-dropout"]
+    # with 0-3 broken too, agent 3 is alone and leaderless: under leaderless_rule = "land" it lands
+    sc2 = sc.with_overrides({"faults.leaderless_rule": "land", "faults.events": [*ev, {"t": 0.5, "kind": "link-break", "edge": [0, 3]}]})
+    r2 = simulate(sc2)
+    assert {"t": 0.5, "kind": "leaderless", "agents": [3]} in r2.metrics()["events"]
+    z3 = r2.dataset["guidance"].values[k0 - 1 :, 3, 2]
+    np.testing.assert_allclose(z3[1:-1], np.maximum(0.6, z3[0] - 1.0 * T * np.arange(1, z3.size - 1)), atol=1e-12)
+
+
+def test_a_streamed_run_keeps_its_events_in_the_file(tmp_path):
+    from flatform import Result
+    from flatform.sim import Simulator
+
+    sc = _hover(**{"sim.duration": 1.0, "faults.packet_loss": 0.3, "faults.events": [{"t": 0.5, "kind": "agent-dropout", "agent": 3, "mode": "hover"}]})
+    res = Simulator(sc, stream_to=tmp_path / "run.nc").run()
+    back = Result.load(tmp_path / "run.nc")
+    m = back.metrics()
+    assert m["events"] == [{"t": 0.5, "kind": "agent-dropout", "agents": [3], "mode": "hover"}]
+    assert m["messages"] == res.metrics()["messages"] == simulate(sc).metrics()["messages"]

@@ -208,7 +208,7 @@ class RecordStream:
             idx = tuple(slice(n0, n1) if a == ax else slice(None) for a in range(var.ndim))
             f.variables[name][idx] = var.values
 
-    def finish(self, status: Any, reason: str, wall: float, runs: Any = None) -> Any:
+    def finish(self, status: Any, reason: str, wall: float, runs: Any = None, attrs: dict[str, str] | None = None) -> Any:
         """Write the exit status, close and rename the file; return a lazily-read Result.
 
         Parameters
@@ -222,6 +222,8 @@ class RecordStream:
         runs : tuple of (sequence of ExitStatus, sequence of str, sequence of float), optional
             Per run of a batch: statuses, reasons and end times (s), written as the variables
             ``exit_status``, ``exit_reason`` (strings) and ``t_end`` on the ``run`` dimension.
+        attrs : dict of str to str, optional
+            More global attributes (the fault events and message counts of :mod:`flatform.faults`).
 
         Returns
         -------
@@ -244,6 +246,8 @@ class RecordStream:
             f.attrs["exit_status"] = status.value
             f.attrs["exit_reason"] = reason
             f.attrs["wall_time_s"] = float(wall)
+            for key, val in (attrs or {}).items():  # e.g. the fault events and message counts (issue 14)
+                f.attrs[key] = val
             if runs is None and "t_end" in f.variables:  # a batch of one run: its placeholders
                 n_runs = f.dimensions["run"].size
                 runs = ([status] * n_runs, [reason] * n_runs, [float(f.variables["time"][-1])] * n_runs)

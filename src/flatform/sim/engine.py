@@ -364,7 +364,7 @@ class Simulator:
                     zl[FROZEN != 0] = np.nan
                 stream.append(np.array([t_end]), X[None], U[None], gpl[None], ffl[None] if rec_est else None, zl[None] if rec_est else None)
             wall = _time.perf_counter() - t_wall
-            return self._with_faults(stream.finish(status, reason, wall, runs), plan, run_t_end, run_status, FAIL)
+            return stream.finish(status, reason, wall, runs, attrs=self._fault_attrs(plan, run_t_end, run_status, FAIL))
         wall = _time.perf_counter() - t_wall
         # final state sample (its input row is the last applied input)
         REC_X[written] = X
@@ -400,7 +400,8 @@ class Simulator:
             wall,
             runs,
         )
-        return self._with_faults(res, plan, run_t_end, run_status, FAIL)
+        res.dataset.attrs.update(self._fault_attrs(plan, run_t_end, run_status, FAIL))
+        return res
 
     # ---- faults (issue 14) ------------------------------------------------------------
     def _fault_plan(self):
@@ -411,17 +412,15 @@ class Simulator:
 
         return FaultPlan(self.built, self.dt_ctrl)
 
-    def _with_faults(self, res: Result, plan, t_end, status, fail) -> Result:
-        """``res`` with the runs' fault events and message counts in its attributes (a divergence is an event too)."""
+    def _fault_attrs(self, plan, t_end, status, fail) -> dict[str, str]:
+        """The runs' fault events and message counts as dataset attributes (a divergence is an event too); {} without faults."""
         if plan is None:
-            return res
+            return {}
+        n = self.n_agents
         plan.divergences = [
-            (r, float(t_end[r]), [int(i) % self.n_agents for i in np.flatnonzero(fail[r * self.n_agents : (r + 1) * self.n_agents])])
-            for r in range(self.n_runs)
-            if status[r] == ExitStatus.DIVERGED
+            (r, float(t_end[r]), [int(i) for i in np.flatnonzero(fail[r * n : (r + 1) * n])]) for r in range(self.n_runs) if status[r] == ExitStatus.DIVERGED
         ]
-        res.dataset.attrs.update(plan.attrs(t_end))
-        return res
+        return plan.attrs(t_end)
 
     # ---------------------------------------------------------------------------------
     def _run_numpy(self) -> Result:
@@ -431,7 +430,8 @@ class Simulator:
         if plan is None:
             return res
         t_end = float(res.dataset.attrs.get("t_end_s", res.dataset["time"].values[-1]))
-        return self._with_faults(res, plan, [t_end], [res.status], np.zeros(self.n_agents, dtype=np.int64))
+        res.dataset.attrs.update(self._fault_attrs(plan, [t_end], [res.status], np.zeros(self.n_agents, dtype=np.int64)))
+        return res
 
 
 def simulate(
