@@ -400,7 +400,8 @@ class Simulator:
             wall,
             runs,
         )
-        res.dataset.attrs.update(self._fault_attrs(plan, run_t_end, run_status, FAIL))
+        if plan is not None:  # (without faults the Result's Dataset stays unbuilt until asked for)
+            res.dataset.attrs.update(self._fault_attrs(plan, run_t_end, run_status, FAIL))
         return res
 
     # ---- faults (issue 14) ------------------------------------------------------------
