@@ -173,9 +173,19 @@ def _load(spec: str, args: argparse.Namespace):
     if ov:
         sc = sc.with_overrides(ov)
     plan = sc.build()
+    _warn_plant(sc)
     if not getattr(args, "no_analysis", False):
         _warn_stability(plan)
     return sc, plan
+
+
+def _warn_plant(sc: Any) -> None:
+    """The scenario's plant warnings (a wind the plant cannot feel), once each."""
+    from .errors import FlatformWarning
+    from .scenario.wind_model import wind_warnings
+
+    for msg in wind_warnings(sc):
+        warnings.warn(msg, FlatformWarning, stacklevel=2)
 
 
 def _check_memory(sc: Any) -> None:

@@ -38,6 +38,7 @@ from .models import (
     SimModel,
     TeamModel,
     VehicleModel,
+    WindModel,
 )
 from .paths import (
     MISSING,
@@ -87,6 +88,7 @@ __all__ = [
     "FeedforwardModel",
     "SensorModel",
     "SimModel",
+    "WindModel",
     "REFERENCE_KINDS",
     "PD_FORMATION_GAINS",
     "MAX_RECORD_GB",

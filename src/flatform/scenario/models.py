@@ -12,6 +12,7 @@ A scenario has these sections (the same names as the TOML file sections):
 ``feedforward`` feedforward mode, saturation bounds (33)-(34), T_convergence, the guidance the position feedback tracks
 ``estimator``   the distributed reference estimator of ``feedforward.mode = "distributed-reference"`` (issue 13)
 ``sensors``     measurement noise, neighbour-velocity measurement
+``wind``        constant wind, 1-cosine gust, Dryden turbulence (:mod:`.wind_model`, off by default)
 ``sim``         duration, physics step, control period, recording, seed, divergence limit
 
 Validation happens in two stages, both raising errors that name the field path
@@ -83,6 +84,7 @@ from .paths import (
     require,
     set_path,
 )
+from .wind_model import WIND_APPLIES, WindModel
 
 __all__ = [
     "Scenario",
@@ -101,6 +103,7 @@ __all__ = [
     "EstimatorModel",
     "SensorModel",
     "SimModel",
+    "WindModel",
     "REFERENCE_KINDS",
     "PD_FORMATION_GAINS",
     "MAX_RECORD_GB",
@@ -142,6 +145,7 @@ APPLIES: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
     ),
     "controller.gains": ("preset", {"bandwidth": ("bandwidth",), "bandwidth_z": ("bandwidth",), "bandwidth_psi": ("bandwidth",)}),
     "observer": ("gains", {"bandwidth": ("bandwidth",), "poles": ("poles",), "L": ("explicit",)}),
+    "wind": WIND_APPLIES,
 }
 
 #: the accepted spellings of a section's kind -> the canonical one
@@ -913,6 +917,7 @@ class Scenario(_Model):
     estimator: EstimatorModel = EstimatorModel()
     sensors: SensorModel = SensorModel()
     sim: SimModel = SimModel()
+    wind: WindModel = WindModel()
 
     @model_validator(mode="after")
     def _cross(self) -> "Scenario":

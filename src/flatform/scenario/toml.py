@@ -466,4 +466,17 @@ tilt_limit_deg = 80.0     # the run stops as diverged beyond this tilt
 backend = "numba"         # numba | numpy
 parallel = "auto"         # auto | on | off
 settle_time = 20.0        # s: metrics "after settling" start here
+
+[wind]                    # the air velocity every agent sees (acts through the plant's drag on v - w)
+kind = "none"             # none | constant | gust (1-cosine) | dryden (MIL-F-8785C turbulence)
+# mean = [2.0, 0.0, 0.0]    # m/s, world frame: the wind (constant), the base (gust, dryden)
+# gust_start = 10.0         # s, gust: t0
+# gust_duration = 2.0       # s, gust: the whole pulse A/2 (1 - cos(2 pi (t - t0) / D))
+# gust_amplitude = [3.0, 0.0, 0.0]  # m/s, gust: the peak A
+# altitude = 5.0            # m, dryden: length scales and intensities (MIL-F-8785C, h <= 1000 ft)
+# speed_6m = 7.7            # m/s, dryden: W20, the wind at 6 m (light 7.7, moderate 15.4, severe 23.1)
+# airspeed = 5.0            # m/s, dryden: V (default: the mean wind's speed, else speed_6m)
+# sigma = [1.0, 1.0, 0.5]   # m/s, dryden: intensities instead of the handbook's
+# length_scale = [50.0, 50.0, 5.0]  # m, dryden: lengths instead of the handbook's
+# seed = 0                  # dryden: the turbulence's seed (default: sim.seed)
 """

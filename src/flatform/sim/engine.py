@@ -28,7 +28,7 @@ from ..scenario import BuiltScenario, Scenario
 from . import _driver
 from ._layout import LANE_QUANTUM, STATUS_DIVERGED_NONFINITE, STATUS_RUNNING
 from .numpy_backend import run_numpy, true_position_derivatives
-from .setup import noise_std, team_arrays
+from .setup import noise_std, team_arrays, wind_chunk, wind_fields
 
 __all__ = ["Simulator", "simulate", "simulate_batch", "true_position_derivatives"]
 
@@ -215,6 +215,11 @@ class Simulator:
         chunk = max(1, min(self.n_steps, CHUNK_AGENT_STEPS // max(N * self.n_sub, 1)))
         if noisy:
             chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 12 * 8)))
+        # --- wind (flatform.wind): per-run fields, chunked like the noise; WIND goes to the kernel with the plant's drag
+        winds = wind_fields(self.built, self.dt_ctrl)
+        if winds is not None:
+            chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 3 * 8)))
+        # --- end wind
         if stream_to is not None:
             chunk = max(1, min(chunk, cap * rec_every))  # at most cap records per call
         k = 0
@@ -255,6 +260,7 @@ class Simulator:
                     NOISE = np.concatenate([rngs[r].standard_normal((m, n, 12)) * std[r] for r in range(R)], axis=1)
                 else:
                     NOISE = np.zeros((0, N, 12))
+                WIND = wind_chunk(winds, k, m, N)  # (m, N, 3) m/s, or (0, N, 3): WIND[off:] with NOISE[off:]  # noqa: F841 (the plant's drag reads it)
                 off = 0  # steps of this chunk done (a failure returns early; the rest of its noise is kept)
                 while off < m:
                     code, done, nrec = _jit.call_healing(

@@ -31,6 +31,8 @@ __all__ = [
     "TeamArrays",
     "estimator_layout",
     "team_arrays",
+    "wind_fields",
+    "wind_chunk",
 ]
 
 _LAWS = {"exact": A.LAW_EXACT, "small-angle": A.LAW_SMALL, "cascaded": A.LAW_CASCADED, "geometric": A.LAW_GEOMETRIC}
@@ -156,6 +158,53 @@ def noise_std(sc: Scenario) -> np.ndarray:
     """
     s = sc.sensors
     return np.repeat([s.position_noise_std, s.velocity_noise_std, s.angle_noise_std, s.rate_noise_std], 3)
+
+
+def wind_fields(built: Sequence[BuiltScenario], dt_ctrl: float) -> list[Any] | None:
+    """One :class:`~flatform.wind.WindField` per run of a batch, or None when no run has wind.
+
+    Parameters
+    ----------
+    built : sequence of BuiltScenario
+        The runs (their ``wind`` section; the turbulence seed is ``wind.seed``, else ``sim.seed``).
+    dt_ctrl : float
+        Control period, s.
+
+    Returns
+    -------
+    list of WindField or None
+        None when every run has ``wind.kind = "none"`` (the kernel then gets an empty WIND).
+    """
+    from ..wind import WindField
+
+    models = [getattr(b.scenario, "wind", None) for b in built]
+    if all(m is None or m.kind == "none" for m in models):
+        return None
+    return [WindField(m, b.n_agents, dt_ctrl, seed=b.scenario.sim.seed if m is None or m.seed is None else m.seed) for m, b in zip(models, built)]
+
+
+def wind_chunk(fields: list[Any] | None, k0: int, m: int, n_total: int) -> np.ndarray:
+    """The WIND array of control steps k0 .. k0 + m - 1 for the kernel (the NOISE chunking rule).
+
+    Parameters
+    ----------
+    fields : list of WindField or None
+        From :func:`wind_fields` (None: no wind).
+    k0 : int
+        First control step of the chunk (chunks in order).
+    m : int
+        Control steps of the chunk.
+    n_total : int
+        Agents of the batch (runs x n).
+
+    Returns
+    -------
+    ndarray, shape (m, n_total, 3) or (0, n_total, 3)
+        World-frame wind, m/s, agent ``r * n + i`` = agent i of run r; empty without wind.
+    """
+    if fields is None:
+        return np.zeros((0, n_total, 3))
+    return np.concatenate([f.samples(k0, m) for f in fields], axis=1)
 
 
 #: reference sample grids up to this size are memoized (8 of them at most)
