@@ -853,7 +853,10 @@ class SimModel(_Model):
     """Time grid and run options: duration, physics step (RK4), control period, recording, seed, backend."""
 
     duration: PosFloat = 100.0  # s
-    dt_physics: PosFloat = 0.001  # s
+    #: RK4 step, s; "auto": the largest T / 2^j whose formation-metric error stays below
+    #: dt_physics_tolerance (flatform.sim.auto_step, chosen by the simulator)
+    dt_physics: PosFloat | Literal["auto"] = 0.001
+    dt_physics_tolerance: PosFloat = 1e-4  # m, sim.dt_physics = "auto" only
     control_period: PosFloat = 0.02  # s
     record_every: PosInt = 1  # in control periods
     record_estimates: Bool = True
@@ -863,9 +866,18 @@ class SimModel(_Model):
     parallel: Literal["auto", "on", "off"] = "auto"
     settle_time: NonNegFloat = 20.0  # s, metrics "after settling" start here
 
+    @field_validator("dt_physics", mode="before")
+    @classmethod
+    def _auto_or_step(cls, v: Any) -> Any:
+        if v == "auto":
+            return v
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+            raise FieldError("", "must be a positive RK4 step in seconds (e.g. 0.001) or 'auto' (flatform.sim.auto_step)", v)
+        return v
+
     @model_validator(mode="after")
     def _timing(self) -> "SimModel":
-        ratio = self.control_period / self.dt_physics
+        ratio = 1.0 if self.dt_physics == "auto" else self.control_period / self.dt_physics
         if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
             raise FieldError(
                 "control_period",
@@ -888,7 +900,13 @@ class SimModel(_Model):
 
     @property
     def n_sub(self) -> int:
-        """Physics steps per control period."""
+        """Physics steps per control period (``dt_physics = "auto"``: resolved by the simulator, see :mod:`flatform.sim.auto_step`)."""
+        if self.dt_physics == "auto":
+            from ..errors import ParameterError
+
+            raise ParameterError(
+                "sim.dt_physics = 'auto' has no step until the simulator picks it (flatform.sim.auto_step.resolve_dt_physics)", field="dt_physics", value="auto"
+            )
         return int(round(self.control_period / self.dt_physics))
 
     @property

@@ -27,6 +27,7 @@ from ..results import ExitStatus, Result
 from ..scenario import BuiltScenario, Scenario
 from . import _driver
 from ._layout import LANE_QUANTUM, STATUS_DIVERGED_NONFINITE, STATUS_RUNNING
+from .auto_step import resolve_built
 from .numpy_backend import run_numpy, true_position_derivatives
 from .setup import noise_std, team_arrays, wind_chunk, wind_fields
 
@@ -87,6 +88,7 @@ class Simulator:
             if not isinstance(s, (Scenario, BuiltScenario)):
                 raise ParameterError(f"scenarios[{k}] is a {type(s).__name__}; pass a Scenario or a BuiltScenario (scenario.build())")
         self.built: list[BuiltScenario] = [s if isinstance(s, BuiltScenario) else s.build() for s in items]
+        self.built = resolve_built(self.built)  # sim.dt_physics = "auto": the step is chosen here (auto_step)
         scs = [b.scenario for b in self.built]
         s0 = scs[0]
         for k, s in enumerate(scs[1:], 1):
