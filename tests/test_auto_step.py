@@ -39,7 +39,7 @@ def test_auto_is_validated_and_has_no_step_before_the_simulator():
 @pytest.mark.parametrize("tol", [1e-4, 1e-9])
 def test_the_chosen_step_keeps_the_metric_error_below_the_tolerance(tol):
     sc = _short(**{"sim.dt_physics": "auto", "sim.dt_physics_tolerance": tol})
-    dt, trail = resolve_dt_physics(sc)
+    dt, trail = resolve_dt_physics(sc, simulate)
     assert trail[-1][0] == dt and trail[-1][1] <= tol
     run = simulate(sc)
     assert run.dataset.attrs["dt_physics"] == pytest.approx(dt)
@@ -60,4 +60,4 @@ def test_a_batch_of_auto_runs_shares_the_smallest_step():
     a = _short(**{"sim.dt_physics": "auto", "sim.dt_physics_tolerance": 1e-9})
     b = _short(**{"sim.dt_physics": "auto"})
     res = simulate_batch([a, b])
-    assert res.dataset.attrs["dt_physics"] == pytest.approx(resolve_dt_physics(a)[0])
+    assert res.dataset.attrs["dt_physics"] == pytest.approx(resolve_dt_physics(a, simulate)[0])

@@ -259,9 +259,19 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if args.list:
         for name, p in reproduction_presets().items():
             print(f"{name}{'  (faithful)' if p.faithful else ''}")
+        print("robustness  (formation error vs noise, loss, delay, wind, mismatch; --quick)")
         return 0
     if not args.name:
         raise _UsageError("reproduce needs a preset NAME (see `flatform reproduce --list`)")
+    if args.name == "robustness":  # flatform.report.robustness
+        from .report.robustness import reproduce_robustness
+
+        out = Path(args.out or "out/robustness")
+        rows = reproduce_robustness(out, quick=args.quick, say=lambda s: print(s, file=sys.stderr))
+        print(f"robustness: wrote {out}/ (robustness.csv, robustness.json, report.html, figures; {len(rows)} points)")
+        return 0
+    if args.quick:
+        raise _UsageError("--quick applies to `flatform reproduce robustness` only")
     preset = get_reproduction(args.name)
     variants = _items(args.variant) or None
     for v in variants or []:
@@ -916,6 +926,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help="output folder (default: out/NAME)")
     r.add_argument("--list", action="store_true", help="list the presets, one a line, faithful ones marked")
     r.add_argument("--variant", action="append", metavar="V,...", help=f"run only these variants, {_LIST} (default: all)")
+    r.add_argument("--quick", action="store_true", help="robustness only: 2 seeds, 2 values per axis, 10 s runs")
     r.set_defaults(func=cmd_reproduce)
 
     d = sub.add_parser("demo", help="the main job: reproduce the paper's presets into out/")

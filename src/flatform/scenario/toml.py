@@ -457,7 +457,8 @@ neighbor_velocity = true  # neighbours' velocities are measured (sec. 5)
 
 [sim]
 duration = 60.0           # s
-dt_physics = 0.001        # s, RK4 step
+dt_physics = 0.001        # s, RK4 step, or "auto" (the largest T / 2^j within dt_physics_tolerance)
+# dt_physics_tolerance = 1e-4  # m: "auto" keeps the formation metrics' error below this
 control_period = 0.02     # s, a whole multiple of dt_physics (50 Hz)
 record_every = 1          # record every k-th control period
 record_estimates = true

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -61,9 +61,7 @@ def candidate_steps(control_period: float, min_step: float = AUTO_MIN_STEP) -> l
     return out
 
 
-def _pilot_positions(sc: Any, dt: float) -> np.ndarray:
-    from .engine import simulate
-
+def _pilot_positions(sc: Any, dt: float, simulate: Callable[[Any], Any]) -> np.ndarray:
     s = sc.model_copy(
         update={
             "sim": sc.sim.model_copy(update={"dt_physics": dt, "duration": min(sc.sim.duration, AUTO_PILOT_S), "record_every": 1, "record_estimates": False})
@@ -80,7 +78,7 @@ def _error(a: np.ndarray, b: np.ndarray) -> float:
     return AUTO_SAFETY * float(np.max(np.abs(a - b))) if a.size else 0.0
 
 
-def resolve_dt_physics(sc: Any) -> tuple[float, list[tuple[float, float]]]:
+def resolve_dt_physics(sc: Any, simulate: Callable[[Any], Any]) -> tuple[float, list[tuple[float, float]]]:
     """The step ``sim.dt_physics = "auto"`` picks for a scenario (see the module docstring).
 
     Parameters
@@ -88,6 +86,9 @@ def resolve_dt_physics(sc: Any) -> tuple[float, list[tuple[float, float]]]:
     sc : Scenario
         With ``sim.dt_physics = "auto"`` (a number is returned as it is) and
         ``sim.dt_physics_tolerance`` (m).
+    simulate : callable
+        Runs a scenario and returns its Result (:func:`flatform.sim.engine.simulate`; passed
+        in so this module stays below the engine).
 
     Returns
     -------
@@ -102,7 +103,7 @@ def resolve_dt_physics(sc: Any) -> tuple[float, list[tuple[float, float]]]:
     if key not in _CACHE:
         if len(_CACHE) >= 64:
             _CACHE.pop(next(iter(_CACHE)))
-        _CACHE[key] = _resolve(sc)
+        _CACHE[key] = _resolve(sc, simulate)
     dt, trail = _CACHE[key]
     return dt, list(trail)
 
@@ -111,13 +112,13 @@ def resolve_dt_physics(sc: Any) -> tuple[float, list[tuple[float, float]]]:
 _CACHE: dict[str, tuple[float, list[tuple[float, float]]]] = {}
 
 
-def _resolve(sc: Any) -> tuple[float, list[tuple[float, float]]]:
+def _resolve(sc: Any, simulate: Callable[[Any], Any]) -> tuple[float, list[tuple[float, float]]]:
     tol = sc.sim.dt_physics_tolerance
     steps = candidate_steps(sc.sim.control_period)
     trail: list[tuple[float, float]] = []
-    prev = _pilot_positions(sc, steps[0])
+    prev = _pilot_positions(sc, steps[0], simulate)
     for h, h2 in zip(steps, steps[1:]):
-        nxt = _pilot_positions(sc, h2)
+        nxt = _pilot_positions(sc, h2, simulate)
         err = _error(prev, nxt)
         trail.append((h, err))
         if err <= tol:
@@ -126,13 +127,15 @@ def _resolve(sc: Any) -> tuple[float, list[tuple[float, float]]]:
     return steps[-1], trail
 
 
-def resolve_built(built: list[Any]) -> list[Any]:
+def resolve_built(built: list[Any], simulate: Callable[[Any], Any]) -> list[Any]:
     """The plans with ``sim.dt_physics = "auto"`` replaced by the chosen step (one for a batch: the smallest).
 
     Parameters
     ----------
     built : list of BuiltScenario
         The runs.
+    simulate : callable
+        Runs a scenario (see :func:`resolve_dt_physics`).
 
     Returns
     -------
@@ -142,7 +145,7 @@ def resolve_built(built: list[Any]) -> list[Any]:
     auto = [b for b in built if b.scenario.sim.dt_physics == "auto"]
     if not auto:
         return built
-    dt = min(resolve_dt_physics(b.scenario)[0] for b in auto)
+    dt = min(resolve_dt_physics(b.scenario, simulate)[0] for b in auto)
     out = []
     for b in built:
         if b.scenario.sim.dt_physics == "auto":

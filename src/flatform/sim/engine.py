@@ -88,7 +88,7 @@ class Simulator:
             if not isinstance(s, (Scenario, BuiltScenario)):
                 raise ParameterError(f"scenarios[{k}] is a {type(s).__name__}; pass a Scenario or a BuiltScenario (scenario.build())")
         self.built: list[BuiltScenario] = [s if isinstance(s, BuiltScenario) else s.build() for s in items]
-        self.built = resolve_built(self.built)  # sim.dt_physics = "auto": the step is chosen here (auto_step)
+        self.built = resolve_built(self.built, simulate)  # sim.dt_physics = "auto": the step is chosen here (auto_step)
         scs = [b.scenario for b in self.built]
         s0 = scs[0]
         for k, s in enumerate(scs[1:], 1):
