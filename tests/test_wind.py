@@ -192,3 +192,27 @@ def test_setup_makes_the_batch_wind_chunks():
     assert W.shape == (15, 8, 3) and np.all(W[:, :4] == [1.0, 2.0, 3.0])
     alone = WindField(b.scenario.wind, 4, 0.02, seed=4).samples(0, 15)  # the run's sim.seed
     assert np.array_equal(W[:, 4:], alone)
+
+
+def test_a_run_with_wind_builds_its_chunks_and_until_the_drag_exists_changes_nothing(monkeypatch):
+    from flatform import simulate
+    from flatform.sim import engine
+
+    sc = Scenario().with_overrides({"sim.duration": 2.0, "sim.record_estimates": False})
+    windy = sc.with_overrides({"wind.kind": "dryden", "wind.speed_6m": 7.7})
+    seen = []
+    real = engine.wind_chunk
+
+    def spy(fields, k0, m, n_total):
+        out = real(fields, k0, m, n_total)
+        seen.append(out.shape)
+        return out
+
+    monkeypatch.setattr(engine, "wind_chunk", spy)
+    a = simulate(sc)
+    b = simulate(windy)
+    assert seen[0] == (0, 4, 3) and seen[-1][1:] == (4, 3) and sum(s[0] for s in seen[1:]) == sc.sim.n_steps
+    if not wind_warnings(windy):  # the plant has drag: the wind must show
+        assert not np.array_equal(a.dataset["states"].values, b.dataset["states"].values)
+    else:
+        assert np.array_equal(a.dataset["states"].values, b.dataset["states"].values)
