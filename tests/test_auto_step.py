@@ -30,7 +30,7 @@ def test_auto_is_validated_and_has_no_step_before_the_simulator():
     assert sc.sim.dt_physics == "auto" and sc.sim.dt_physics_tolerance == 1e-4
     with pytest.raises(FlatformError, match="auto"):
         sc.sim.n_sub
-    with pytest.raises(ScenarioError, match=r"^sim\.dt_physics: must be a positive RK4 step in seconds .* or 'auto'"):
+    with pytest.raises(ScenarioError, match=r"^sim\.dt_physics: must be > 0 \(an RK4 step in seconds.* or 'auto'"):
         Scenario().with_overrides({"sim.dt_physics": "fast"})
     with pytest.raises(ScenarioError, match=r"^sim\.dt_physics_tolerance"):
         Scenario().with_overrides({"sim.dt_physics_tolerance": 0.0})

@@ -216,3 +216,15 @@ def test_a_run_with_wind_builds_its_chunks_and_until_the_drag_exists_changes_not
         assert not np.array_equal(a.dataset["states"].values, b.dataset["states"].values)
     else:
         assert np.array_equal(a.dataset["states"].values, b.dataset["states"].values)
+
+
+def test_wind_seed_overrides_the_run_seed():
+    from flatform.sim.setup import wind_fields
+
+    base = {"wind.kind": "dryden", "wind.speed_6m": 5.0, "sim.seed": 4}
+    own = Scenario().with_overrides({**base, "wind.seed": 9}).build()
+    run = Scenario().with_overrides(base).build()
+    w9 = wind_fields([own], 0.02)[0].samples(0, 50)
+    w4 = wind_fields([run], 0.02)[0].samples(0, 50)
+    assert np.array_equal(w9, WindField(own.scenario.wind, 4, 0.02, seed=9).samples(0, 50))
+    assert not np.allclose(w9, w4)

@@ -264,7 +264,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     if not args.name:
         raise _UsageError("reproduce needs a preset NAME (see `flatform reproduce --list`)")
     if args.name == "robustness":  # flatform.report.robustness
-        from .report.robustness import reproduce_robustness
+        from .report import reproduce_robustness
 
         out = Path(args.out or "out/robustness")
         rows = reproduce_robustness(out, quick=args.quick, say=lambda s: print(s, file=sys.stderr))

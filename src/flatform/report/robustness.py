@@ -93,7 +93,7 @@ INITIAL_ERROR_STD_M = 0.05
 #: the ``--quick`` settings (tests): seeds, duration (s), settle time (s), physics step (s)
 QUICK = {"seeds": 2, "duration": 10.0, "settle_time": 5.0, "dt_physics": 0.02}
 #: the full run's seeds
-FULL_SEEDS = 5
+FULL_SEEDS = 5  # the full study: 325 runs of 100 s, 20 min wall measured on the shared 2-core machine (load ~11)
 
 METRIC = "formation_error_rms_after_settle_m"
 

@@ -872,7 +872,7 @@ class SimModel(_Model):
         if v == "auto":
             return v
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-            raise FieldError("", "must be a positive RK4 step in seconds (e.g. 0.001) or 'auto' (flatform.sim.auto_step)", v)
+            raise FieldError("", "must be > 0 (an RK4 step in seconds, e.g. 0.001) or 'auto' (flatform.sim.auto_step)", v)
         return v
 
     @model_validator(mode="after")
