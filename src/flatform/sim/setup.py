@@ -175,11 +175,11 @@ def wind_fields(built: Sequence[BuiltScenario], dt_ctrl: float) -> list[Any] | N
     list of WindField or None
         None when every run has ``wind.kind = "none"`` (the kernel then gets an empty WIND).
     """
-    from ..wind import WindField
-
     models = [getattr(b.scenario, "wind", None) for b in built]
     if all(m is None or m.kind == "none" for m in models):
         return None
+    from ..wind import WindField
+
     return [WindField(m, b.n_agents, dt_ctrl, seed=b.scenario.sim.seed if m is None or m.seed is None else m.seed) for m, b in zip(models, built)]
 
 
