@@ -27,8 +27,9 @@ from ..results import ExitStatus, Result
 from ..scenario import BuiltScenario, Scenario
 from . import _driver, _driver_faults
 from ._layout import LANE_QUANTUM, STATUS_DIVERGED_NONFINITE, STATUS_RUNNING
+from .auto_step import resolve_built
 from .numpy_backend import run_numpy, true_position_derivatives
-from .setup import noise_std, team_arrays
+from .setup import noise_std, team_arrays, wind_chunk, wind_fields
 
 __all__ = ["Simulator", "simulate", "simulate_batch", "true_position_derivatives"]
 
@@ -87,6 +88,7 @@ class Simulator:
             if not isinstance(s, (Scenario, BuiltScenario)):
                 raise ParameterError(f"scenarios[{k}] is a {type(s).__name__}; pass a Scenario or a BuiltScenario (scenario.build())")
         self.built: list[BuiltScenario] = [s if isinstance(s, BuiltScenario) else s.build() for s in items]
+        self.built = resolve_built(self.built, simulate)  # sim.dt_physics = "auto": the step is chosen here (auto_step)
         scs = [b.scenario for b in self.built]
         s0 = scs[0]
         for k, s in enumerate(scs[1:], 1):
@@ -222,6 +224,11 @@ class Simulator:
         # ---- end faults ----
         if noisy:
             chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 12 * 8)))
+        # --- wind (flatform.wind): per-run fields, chunked like the noise; WIND goes to the kernel with the plant's drag
+        winds = wind_fields(self.built, self.dt_ctrl)
+        if winds is not None:
+            chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 3 * 8)))
+        # --- end wind
         if stream_to is not None:
             chunk = max(1, min(chunk, cap * rec_every))  # at most cap records per call
         k = 0
@@ -264,6 +271,7 @@ class Simulator:
                     NOISE = np.zeros((0, N, 12))
                 if plan is not None:
                     AGE, MODE, SADD = plan.chunk(k, m)
+                WIND = wind_chunk(winds, k, m, N)  # (m, N, 3) m/s, or (0, N, 3): WIND[off:] with NOISE[off:]  # noqa: F841 (the plant's drag reads it)
                 off = 0  # steps of this chunk done (a failure returns early; the rest of its noise is kept)
                 while off < m:
                     code, done, nrec = _jit.call_healing(
