@@ -1,4 +1,4 @@
-"""Command line: ``flatform run|init|check|analyze|animate|report|presets|reproduce|demo``.
+"""Command line: ``flatform run|init|check|analyze|animate|report|presets|reproduce|demo|world|agent|launch``.
 
 Exit status: 0 success; 3 ``flatform run`` whose run diverged (its data up to the divergence
 and its report are written all the same; ``reproduce`` and ``demo`` exit 0 and give each
@@ -917,7 +917,123 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--names", action="store_true", help="names only, one a line")
     s.add_argument("--examples", action="store_true", help="list the packaged example scenarios instead (run them as examples/NAME)")
     s.set_defaults(func=cmd_presets)
+    _add_runtime_parsers(sub)  # ---- the decentralized runtime (flatform.runtime) ----
     return p
+
+
+# ---- the decentralized runtime: `flatform world`, `agent`, `launch` (flatform.runtime) --------
+def _add_runtime_parsers(sub: Any) -> None:
+    """The runtime's three commands (see docs/RUNTIME.md)."""
+    net = argparse.ArgumentParser(add_help=False)
+    net.add_argument("scenario", help=_SCENARIO_HELP)
+    net.add_argument("--team", default="team", help="key-space word: flatform/TEAM/...")
+    net.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    net.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (repeatable)")
+    w = sub.add_parser("world", parents=[net], help="the plant in real time on Zenoh: measurements out, commands in, ground truth recorded")
+    w.add_argument("--truth", metavar="FILE", help="write the ground truth (.npz) and statistics (.json) here")
+    w.add_argument("--started", metavar="FILE", help="write the wall-clock start time here once flying")
+    w.add_argument("--barrier-timeout", type=float, default=120.0, help="seconds to wait for every agent's ready token")
+    _add_overrides(w)
+    w.set_defaults(func=cmd_world)
+    g = sub.add_parser("agent", parents=[net], help="one agent's controller on Zenoh (the simulator's compiled agent step)")
+    g.add_argument("--id", type=int, required=True, help="the agent, 0..n-1")
+    g.add_argument("--stats", metavar="FILE", help="write the records (.npz) and statistics (.json) here")
+    _add_wire_faults(g)
+    _add_overrides(g)
+    g.set_defaults(func=cmd_agent)
+    la = sub.add_parser("launch", help="the world and N agents as processes on loopback; writes what `run` writes plus runtime.json")
+    la.add_argument("scenario", help=_SCENARIO_HELP)
+    la.add_argument("--out", metavar="DIR", required=True, help="output folder (as `flatform run --out`)")
+    la.add_argument("--kill", action="append", default=[], metavar="AGENT@T", help="kill -9 agent AGENT at T s of flight (repeatable)")
+    la.add_argument("--no-figures", action="store_true", help="write only run.nc, metrics.json, runtime.json and scenario.toml")
+    la.add_argument("--no-analysis", action="store_true", help="no stability warnings and no analysis in the report")
+    _add_wire_faults(la)
+    _add_overrides(la)
+    la.set_defaults(func=cmd_launch)
+
+
+def _add_wire_faults(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--drop", type=float, default=0.0, help="wire fault: probability that a message is not sent (seeded)")
+    p.add_argument("--delay-periods", type=int, default=0, help="wire fault: extra delay of every message, control periods")
+    p.add_argument("--leaderless", choices=["hold", "land"], default="hold", help="what followers do once every leader is gone")
+
+
+def _stop_on_sigterm(event: Any) -> None:
+    import signal
+
+    signal.signal(signal.SIGTERM, lambda *_: event.set())
+
+
+def cmd_world(args: argparse.Namespace) -> int:
+    """`flatform world SCENARIO`: the plant in real time (see :mod:`flatform.runtime.world`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        0, or 3 when the flight diverged.
+    """
+    from .runtime.world import WorldNode
+
+    _, plan = _load(args.scenario, argparse.Namespace(**{**vars(args), "no_analysis": True}))
+    node = WorldNode(plan, args.team, args.listen, args.connect)
+    _stop_on_sigterm(node.stop)
+    st = node.run(args.truth, args.barrier_timeout, args.started)
+    print(f"world: {st['status']} {st['reason']}".strip())
+    return EXIT_DIVERGED if st["status"] == "diverged" else 0
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    """`flatform agent SCENARIO --id I`: one agent (see :mod:`flatform.runtime.agent_node`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        0.
+    """
+    from .runtime.agent_node import AgentNode
+
+    sc, plan = _load(args.scenario, argparse.Namespace(**{**vars(args), "no_analysis": True}))
+    node = AgentNode(plan, args.id, args.team, args.listen, args.connect, args.drop, args.delay_periods, sc.sim.seed, args.leaderless)
+    _stop_on_sigterm(node.world_gone)
+    st = node.run(args.stats)
+    print(f"agent {args.id}: {st['steps']} steps, {st['deadline_misses']} deadline misses")
+    return 0
+
+
+def cmd_launch(args: argparse.Namespace) -> int:
+    """`flatform launch SCENARIO --out DIR`: world and agents on loopback (see :mod:`flatform.runtime.launch`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        As `flatform run`: 0 completed, 3 diverged.
+    """
+    from .runtime.launch import write_launch
+
+    sc, plan = _load(args.scenario, args)
+    kills = []
+    for item in args.kill:
+        a, _, t = item.partition("@")
+        try:
+            kills.append((int(a), float(t)))
+        except ValueError:
+            raise ScenarioError(f"--kill: AGENT@T, e.g. 2@5.0 (got {item!r})") from None
+    return write_launch(args, sc, plan, kills)
 
 
 def _show_warning(seen: set[str]):

@@ -1,0 +1,458 @@
+"""``flatform agent SCENARIO --id I``: one agent's controller as a process on Zenoh.
+
+It knows what agent i may know and nothing else: its parameter row, observer and estimator
+memories (:func:`flatform.sim.setup.team_arrays`, row i), the offsets d_j0 of its graph
+neighbours, r(t) if it is a leader. Each control period it is driven by its measurement
+(``meas/<i>``, period k): it publishes its message of period k at once
+(:func:`flatform.agent.agent_message` of the measurement, then its estimate c_i(k - 1)),
+waits up to ``WAIT_FRACTION`` of a period for its neighbours' messages of period k, builds
+its inbox (:func:`flatform.runtime.inbox.build_inbox`), runs the SAME compiled
+:func:`flatform.agent.agent_step` as the simulator's kernel, and publishes its command
+(``cmd/<i>``). Zenoh's callbacks only validate (:class:`flatform.runtime.wire.Validator`) and
+push into bounded deques; all control work runs in the main thread. Deadline: the command of
+period k must be published within one control period of the measurement's time stamp.
+
+Dead neighbours (liveliness token gone) are left out of (30), renormalized. When every leader
+is gone (or no neighbour is left), a follower applies the leaderless rule: ``hold`` (track a
+constant guidance at its last value) or ``land`` (the same, descending at ``LAND_SPEED``).
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import agent as A
+from ..errors import ScenarioError
+from . import wire
+from .inbox import build_inbox
+from .net import open_session
+
+__all__ = ["AgentNode", "WAIT_FRACTION", "LAND_SPEED", "MAX_AGE", "LEADERLESS_RULES"]
+
+#: the agent waits for its neighbours' messages of a period up to this fraction of the period
+WAIT_FRACTION = 0.4
+#: descent rate of the ``land`` leaderless rule, m/s
+LAND_SPEED = 0.5
+#: oldest neighbour estimate (control periods) the chain model predicts over
+MAX_AGE = 10
+LEADERLESS_RULES = ("hold", "land")
+#: bounded buffers between Zenoh's threads and the control loop
+QUEUE_LEN = 64
+
+
+class AgentNode:
+    """Agent i of a scenario's plan as a Zenoh participant.
+
+    Parameters
+    ----------
+    plan : BuiltScenario
+        The scenario's plan (``scenario.build()``).
+    agent_id : int
+        i, 0..n-1.
+    team : str
+        The key-space word (``flatform/<team>/...``).
+    listen, connect : list of str
+        Zenoh endpoints.
+    drop : float
+        Probability of not sending a message (wire fault, seeded), 0..1.
+    delay_periods : int
+        Extra delay of every sent message, control periods (wire fault), >= 0.
+    seed : int
+        Seed of the drop draws (with the agent id).
+    leaderless : {"hold", "land"}
+        What a follower does once every leader is gone.
+    """
+
+    def __init__(
+        self,
+        plan: Any,
+        agent_id: int,
+        team: str,
+        listen: list[str],
+        connect: list[str],
+        drop: float = 0.0,
+        delay_periods: int = 0,
+        seed: int = 0,
+        leaderless: str = "hold",
+    ) -> None:
+        from ..sim.setup import team_arrays
+
+        sc = plan.scenario
+        n = plan.n_agents
+        i = int(agent_id)
+        if not 0 <= i < n:
+            raise ScenarioError(f"--id: agent {i} is not in the team of {n} (use 0..{n - 1})")
+        if sc.feedforward.mode == "ideal":
+            raise ScenarioError(
+                "feedforward.mode: 'ideal' reads the neighbours' true derivatives (an oracle); the runtime runs decentralized modes only (got 'ideal')"
+            )
+        if not 0.0 <= drop <= 1.0:
+            raise ScenarioError(f"--drop: a probability in [0, 1] (got {drop})")
+        if delay_periods < 0:
+            raise ScenarioError(f"--delay-periods: >= 0 control periods (got {delay_periods})")
+        if leaderless not in LEADERLESS_RULES:
+            raise ScenarioError(f"--leaderless: one of {', '.join(LEADERLESS_RULES)} (got {leaderless!r})")
+        self.plan, self.sc, self.n, self.i, self.team = plan, sc, n, i, team
+        self.listen, self.connect = list(listen), list(connect)
+        self.T = sc.sim.control_period
+        self.n_steps = sc.sim.n_steps
+        ta = team_arrays([plan], self.n_steps, self.T)
+        self.par = ta.P[i].copy()
+        self.Ad, self.Bd = ta.AD[i].copy(), ta.BD[i].copy()
+        self.REF = ta.REF[0]
+        s, e = int(ta.indptr[i]), int(ta.indptr[i + 1])
+        self.nbrs = [int(j) for j in ta.indices[s:e]]
+        self.src = ta.SRC[s:e].copy()
+        self.offsets = ta.P[self.nbrs][:, A.P_OFF : A.P_OFF + 3].copy() if self.nbrs else np.zeros((0, 3))
+        self.leaders = [int(j) for j in np.flatnonzero(plan.topology.is_leader)]
+        self.is_leader = self.par[A.P_LEADER] > 0.5
+        self.dist = int(self.par[A.P_FF]) == A.FF_DISTRIBUTED
+        n_nb = len(self.nbrs)
+        if self.dist:
+            self.est_shape = tuple(ta.est_shape)
+            self.max_age = max(MAX_AGE, ta.max_delay)
+            self.phi = np.ascontiguousarray(sc.estimator.config(self.T).powers(self.max_age))
+        else:
+            self.est_shape = (0, 0)
+            self.max_age = 1
+            self.phi = np.zeros((2, 0, 0))
+        self.n_est = int(np.prod(self.est_shape))
+        self.msg_floats = A.MSG_LEN + self.n_est
+        self.Z = np.zeros((3, 5))
+        self.XI = np.zeros(self.est_shape)
+        self.msg_est = np.zeros(self.est_shape)
+        self.inbox = np.zeros((n_nb, A.NB_LEN))
+        self.nb_est = np.zeros((n_nb,) + self.est_shape)
+        self.nb_age = np.full(n_nb, -1, dtype=np.int64)
+        self.nb_der = np.zeros((n_nb, 5, 3))
+        self.latest_seq = np.full(n_nb, -1, dtype=np.int64)
+        self.latest_msg = np.zeros((n_nb, self.msg_floats))
+        self.alive = np.ones(n_nb, dtype=bool)
+        self.heard = np.zeros(n_nb, dtype=bool)
+        self.drop, self.delay = float(drop), int(delay_periods)
+        self.rng = np.random.default_rng([int(seed), 7, i])
+        self.leaderless = leaderless
+        # bounded buffers filled by Zenoh's threads
+        self.meas_q: collections.deque = collections.deque(maxlen=QUEUE_LEN)
+        self.msg_q: collections.deque = collections.deque(maxlen=QUEUE_LEN * max(1, n_nb))
+        self.events_q: collections.deque = collections.deque(maxlen=QUEUE_LEN * 4)
+        self.wake = threading.Event()
+        self.world_gone = threading.Event()
+        self.world_seen = threading.Event()
+        self.v_meas = wire.Validator(n, {wire.MEAS: 12}, {wire.MEAS: {wire.WORLD_ID}})
+        self.v_msg = wire.Validator(n, {wire.MSG: self.msg_floats, wire.HELLO: 0}, {wire.MSG: set(self.nbrs), wire.HELLO: set(self.nbrs)})
+        # records (row k: control period k) and statistics
+        self.rec_gp = np.full((self.n_steps, 3), np.nan)
+        self.rec_ff = np.full((self.n_steps, 4, 3), np.nan)
+        self.rec_z = np.full((self.n_steps, 3, 5), np.nan)
+        self.rec_u = np.full((self.n_steps, 4), np.nan)
+        self.latency = {j: [] for j in self.nbrs}  # per link, s
+        self.received = {j: set() for j in self.nbrs}
+        self.sent = 0
+        self.dropped_by_fault = 0
+        self.steps = 0
+        self.misses = 0
+        self.skipped = 0
+        self.step_time: list[float] = []
+        self.events: list[dict[str, Any]] = []
+        self.leaderless_since: float | None = None
+        self.hold_ref: np.ndarray | None = None
+
+    # ---- Zenoh callbacks: validate and push, nothing else ------------------------------------
+    def _on_meas(self, sample: Any) -> None:
+        m = self.v_meas.check(sample.payload.to_bytes(), wire.WORLD_ID)
+        if m is not None and m.about == self.i:
+            self.meas_q.append((m, time.time()))
+            self.wake.set()
+
+    def _on_msg(self, j: int):
+        def cb(sample: Any) -> None:
+            m = self.v_msg.check(sample.payload.to_bytes(), j)
+            if m is not None:
+                self.msg_q.append((m, time.time()))
+                self.wake.set()
+
+        return cb
+
+    def _on_alive(self, sample: Any) -> None:
+        key = str(sample.key_expr).rsplit("/", 1)[-1]
+        self.events_q.append((key, sample.kind.name if hasattr(sample.kind, "name") else str(sample.kind), time.time()))
+        if key == "world":
+            (self.world_gone if "DELETE" in str(sample.kind) else self.world_seen).set()
+        self.wake.set()
+
+    # ---- the process ------------------------------------------------------------------------
+    def run(self, stats_path: str | os.PathLike | None = None, start_timeout: float = 120.0) -> dict[str, Any]:
+        """Join the team, pass the start barrier, run until the world is gone, write the statistics.
+
+        Parameters
+        ----------
+        stats_path : path, optional
+            Where to write the records and statistics (``.npz`` plus ``.json``).
+        start_timeout : float
+            Seconds to wait for the neighbours and the world's first measurement.
+
+        Returns
+        -------
+        dict
+            The statistics (see :meth:`stats`).
+        """
+        self._warm_up()
+        ns = f"flatform/{self.team}"
+        sess = open_session(self.listen, self.connect)
+        keep: list[Any] = []
+        try:
+            live = sess.liveliness()
+            keep.append(live.declare_token(f"{ns}/alive/{self.i}"))
+            keep.append(sess.declare_subscriber(f"{ns}/meas/{self.i}", self._on_meas))
+            for j in self.nbrs:
+                keep.append(sess.declare_subscriber(f"{ns}/msg/{j}", self._on_msg(j)))
+            for j in sorted(set(self.nbrs) | set(self.leaders) - {self.i}):
+                keep.append(live.declare_subscriber(f"{ns}/alive/{j}", self._on_alive, history=True))
+            keep.append(live.declare_subscriber(f"{ns}/alive/world", self._on_alive, history=True))
+            pub_msg = sess.declare_publisher(f"{ns}/msg/{self.i}")
+            pub_cmd = sess.declare_publisher(f"{ns}/cmd/{self.i}")
+            keep += [pub_msg, pub_cmd]
+            self._barrier(live, pub_msg, ns, keep, start_timeout)
+            self._loop(pub_msg, pub_cmd)
+        finally:
+            for obj in reversed(keep):
+                try:
+                    obj.undeclare()
+                except Exception:  # noqa: BLE001 - closing anyway
+                    pass
+            sess.close()
+        st = self.stats()
+        if stats_path is not None:
+            self.write(stats_path, st)
+        return st
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the agent step for these argument types, on copies."""
+        from ..agent import agent_step
+
+        y = np.zeros(12)
+        rows = len(self.nbrs)
+        agent_step(
+            0.0, 1, y, self.inbox.copy(), self.REF[0], self.par.copy(), self.Ad, self.Bd, self.Z.copy(), self.nb_der[:0], np.zeros(4),
+            np.zeros(A.MSG_LEN), np.zeros(3), np.zeros((4, 3)), np.zeros((3, 5)), self.XI.copy(),
+            self.nb_est[:rows] if self.dist else self.nb_est[:0], self.nb_age[:rows] if self.dist else self.nb_age[:0], self.phi, self.msg_est.copy(),
+        )  # fmt: skip
+
+    def _barrier(self, live: Any, pub_msg: Any, ns: str, keep: list[Any], timeout: float) -> None:
+        """Say hello until every neighbour was heard, then declare ``ready/<i>``; returns at the first measurement."""
+        t_end = time.monotonic() + timeout
+        hello = 0
+        ready = False
+        while time.monotonic() < t_end:
+            if self.meas_q:
+                return
+            if self.world_gone.is_set():
+                raise ScenarioError("the world ended before the start")
+            pub_msg.put(wire.encode(wire.HELLO, self.i, self.i, hello, time.time()))
+            hello += 1
+            while self.msg_q:
+                m, _ = self.msg_q.popleft()
+                self.heard[self.nbrs.index(m.sender)] = True
+                if m.kind == wire.MSG:  # the world started: keep it for the first period
+                    self.msg_q.appendleft((m, _))
+                    break
+            if not ready and self.heard.all() and self.world_seen.is_set():
+                keep.append(live.declare_token(f"{ns}/ready/{self.i}"))
+                ready = True
+            self.wake.wait(0.02)
+            self.wake.clear()
+        raise ScenarioError(f"agent {self.i}: no start within {timeout:g} s (neighbours heard: {self.heard.tolist()})")
+
+    def _drain_events(self) -> None:
+        while self.events_q:
+            key, kind, tw = self.events_q.popleft()
+            if "DELETE" not in kind or key == "world":
+                continue
+            j = int(key)
+            if j in self.nbrs and self.alive[self.nbrs.index(j)]:
+                self.alive[self.nbrs.index(j)] = False
+                self.events.append({"event": "neighbour_lost", "agent": self.i, "neighbour": j, "wall": tw})
+            if j in self.leaders:
+                self.leaders_alive.discard(j)
+
+    def _drain_msgs(self, latest_stamp: dict[int, float]) -> None:
+        while self.msg_q:
+            m, tr = self.msg_q.popleft()
+            if m.kind != wire.MSG:
+                continue
+            r = self.nbrs.index(m.sender)
+            self.received[m.sender].add(m.seq)
+            self.latency[m.sender].append(tr - m.stamp)
+            if m.seq > self.latest_seq[r]:
+                self.latest_seq[r] = m.seq
+                self.latest_msg[r] = m.data
+
+    def _send(self, pub: Any, outbox: collections.deque, k: int, y: np.ndarray) -> None:
+        """The message of period k (wire faults: seeded drop, delay by whole periods)."""
+        data = np.empty(self.msg_floats)
+        data[A.MSG_POS : A.MSG_POS + 3] = y[0:3]  # agent.agent_message's layout
+        data[A.MSG_VEL : A.MSG_VEL + 3] = y[3:6]
+        data[A.MSG_LEN :] = self.msg_est.ravel()  # c_i(k - 1), zeros at k = 0
+        outbox.append((k, data))
+        while outbox and outbox[0][0] <= k - self.delay:
+            kk, dd = outbox.popleft()
+            if self.drop > 0.0 and self.rng.random() < self.drop:
+                self.dropped_by_fault += 1
+                continue
+            pub.put(wire.encode(wire.MSG, self.i, self.i, kk, time.time(), dd))
+            self.sent += 1
+
+    def _leaderless_ref(self, k: int, gp_last: np.ndarray) -> np.ndarray:
+        """r(t) of a follower that lost every leader: its last guidance minus d_i0, held or descending."""
+        if self.hold_ref is None:
+            self.hold_ref = np.zeros_like(self.REF[0])
+            self.hold_ref[0, :3] = gp_last - self.par[A.P_OFF : A.P_OFF + 3]
+            self.hold_ref[0, 3] = self.par[A.P_YAWSP]
+            self.hold_k0 = k
+            self.zd0 = self.par[A.P_ZD]
+        ref = self.hold_ref.copy()
+        if self.leaderless == "land":
+            dz = LAND_SPEED * (k - self.hold_k0) * self.T
+            floor = -self.par[A.P_OFF + 2]
+            ref[0, 2] = max(self.hold_ref[0, 2] - dz, floor)
+            ref[1, 2] = -LAND_SPEED if ref[0, 2] > floor else 0.0
+            self.par_hold[A.P_ZD] = max(self.zd0 - dz, 0.0)
+        return ref
+
+    def _loop(self, pub_msg: Any, pub_cmd: Any) -> None:
+        from ..agent import agent_step
+
+        T = self.T
+        u = np.zeros(4)
+        msg = np.zeros(A.MSG_LEN)
+        gp = np.zeros(3)
+        ff = np.zeros((4, 3))
+        z_used = np.zeros((3, 5))
+        outbox: collections.deque = collections.deque()
+        latest_stamp: dict[int, float] = {}
+        self.leaders_alive = set(self.leaders)
+        k_last = -1
+        gp_last = None
+        t_cpu0 = time.process_time()
+        while not self.world_gone.is_set():
+            if not self.meas_q:
+                self.wake.wait(0.05)
+                self.wake.clear()
+                continue
+            m, t_recv = self.meas_q.pop()  # the newest; older ones were missed
+            while self.meas_q:
+                self.meas_q.popleft()
+                self.skipped += 1
+            k = int(m.seq)
+            if k >= self.n_steps:
+                continue
+            if k_last >= 0 and k > k_last + 1:
+                self.misses += k - k_last - 1  # periods without a command
+            y = m.data
+            self._send(pub_msg, outbox, k, y)
+            # wait for the neighbours' messages of period k (those alive), bounded
+            t_wait = m.stamp + WAIT_FRACTION * T
+            while True:
+                self._drain_events()
+                self._drain_msgs(latest_stamp)
+                if all(self.latest_seq[r] >= k or not self.alive[r] for r in range(len(self.nbrs))):
+                    break
+                left = t_wait - time.time()
+                if left <= 0:
+                    break
+                self.wake.wait(left)
+                self.wake.clear()
+            t0 = time.perf_counter()
+            lost_leaders = not self.is_leader and self.leaders and not self.leaders_alive
+            rows = build_inbox(k, self.latest_seq, self.latest_msg, self.offsets, self.alive, self.src, self.max_age, self.inbox, self.nb_est, self.nb_age)
+            isolated = not self.is_leader and not any(self.alive)
+            par, ref = self.par, self.REF[min(k, self.REF.shape[0] - 1)]
+            if (lost_leaders or isolated) and gp_last is not None:
+                if self.leaderless_since is None:
+                    self.leaderless_since = time.time()
+                    self.par_hold = self.par.copy()
+                    self.par_hold[A.P_LEADER] = 1.0
+                    self.events.append({"event": f"leaderless_{self.leaderless}", "agent": self.i, "wall": self.leaderless_since, "k": k})
+                ref = self._leaderless_ref(k, gp_last)
+                par, rows = self.par_hold, 0
+            nb_est = self.nb_est[:rows] if self.dist else self.nb_est[:0]
+            nb_age = self.nb_age[:rows] if self.dist else self.nb_age[:0]
+            agent_step(
+                k * T, k, y, self.inbox[:rows], ref, par, self.Ad, self.Bd, self.Z, self.nb_der[:0], u, msg, gp, ff, z_used,
+                self.XI, nb_est, nb_age, self.phi, self.msg_est,
+            )  # fmt: skip
+            pub_cmd.put(wire.encode(wire.CMD, self.i, self.i, k, time.time(), u))
+            t_done = time.time()
+            self.step_time.append(time.perf_counter() - t0)
+            if t_done > m.stamp + T:
+                self.misses += 1
+            self.rec_gp[k], self.rec_ff[k], self.rec_z[k], self.rec_u[k] = gp, ff, z_used, u
+            gp_last = gp.copy()
+            self.steps += 1
+            k_last = k
+        self.cpu_s = time.process_time() - t_cpu0
+
+    # ---- results ----------------------------------------------------------------------------
+    def stats(self) -> dict[str, Any]:
+        """What this agent measured of the run.
+
+        Returns
+        -------
+        dict
+            ``steps``, ``deadline_misses``, ``skipped``, ``sent``, ``dropped_by_fault``,
+            ``cpu_s``, ``step_time_p50_s``/``p99``, per link ``links`` (``{j: {received,
+            latency_p50_s, latency_p99_s}}``), ``validator`` counts and ``events``.
+        """
+        st = np.asarray(self.step_time) if self.step_time else np.array([np.nan])
+        links = {}
+        for j in self.nbrs:
+            lat = np.asarray(self.latency[j]) if self.latency[j] else np.array([np.nan])
+            links[str(j)] = {
+                "received": len(self.received[j]),
+                "latency_p50_s": float(np.percentile(lat, 50)),
+                "latency_p99_s": float(np.percentile(lat, 99)),
+                "latencies_s": [float(x) for x in lat[:: max(1, len(lat) // 2000)]],
+            }
+        v = {"meas": self.v_meas.counts(), "msg": self.v_msg.counts()}
+        return {
+            "agent": self.i,
+            "neighbours": self.nbrs,
+            "steps": self.steps,
+            "deadline_misses": self.misses,
+            "skipped": self.skipped,
+            "sent": self.sent,
+            "dropped_by_fault": self.dropped_by_fault,
+            "cpu_s": float(getattr(self, "cpu_s", float("nan"))),
+            "step_time_p50_s": float(np.percentile(st, 50)),
+            "step_time_p99_s": float(np.percentile(st, 99)),
+            "links": links,
+            "validator": v,
+            "events": self.events,
+        }
+
+    def write(self, path: str | os.PathLike, st: dict[str, Any]) -> None:
+        """Write the records (``path`` .npz) and the statistics (``path`` with .json).
+
+        Parameters
+        ----------
+        path : path
+            The .npz file.
+        st : dict
+            :meth:`stats`.
+
+        Returns
+        -------
+        None
+        """
+        p = Path(path)
+        np.savez(p, gp=self.rec_gp, ff=self.rec_ff, z=self.rec_z, u=self.rec_u)
+        p.with_suffix(".json").write_text(json.dumps(st))

@@ -1,0 +1,131 @@
+"""Zenoh, locked down: peer mode, no scouting, no gossip, explicit endpoints; the team's key space.
+
+Key space of a team (``TEAM``: the scenario's name as one word plus a launch id):
+
+=====================================  =========================================
+``flatform/TEAM/meas/<i>``             the world -> agent i: its measurement
+``flatform/TEAM/msg/<i>``              agent i -> its graph neighbours: its message
+``flatform/TEAM/cmd/<i>``              agent i -> the world: its command
+``flatform/TEAM/alive/<i>``            liveliness token of agent i
+``flatform/TEAM/alive/world``          liveliness token of the world
+``flatform/TEAM/ready/<i>``            liveliness token: agent i has heard all its neighbours
+=====================================  =========================================
+
+Links: every process listens on its own ``tcp/127.0.0.1:PORT``; agent i connects to the
+world and to the graph neighbours (either direction) with a smaller id, so the links are the
+graph's edges plus one link per agent to the world. ``zenoh`` is imported only when a
+session is opened (the ``runtime`` extra).
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+from typing import Any, Sequence
+
+from ..errors import FlatformError
+
+__all__ = ["require_zenoh", "session_config", "open_session", "free_ports", "team_key", "LEASE_MS"]
+
+#: transport lease, ms: a hung (not killed) process is declared dead after about this long
+LEASE_MS = 1000
+
+
+def require_zenoh() -> Any:
+    """The ``zenoh`` module, or a one-line error naming the extra to install.
+
+    Returns
+    -------
+    module
+        ``zenoh`` (eclipse-zenoh >= 1.0).
+    """
+    try:
+        import zenoh
+    except ImportError as exc:
+        raise FlatformError(f"the runtime needs eclipse-zenoh ({exc}); install it with `pip install 'flatform[runtime]'`") from None
+    return zenoh
+
+
+def session_config(listen: Sequence[str], connect: Sequence[str]) -> Any:
+    """A Zenoh configuration in peer mode with multicast scouting and gossip off.
+
+    Parameters
+    ----------
+    listen : sequence of str
+        Endpoints to listen on, e.g. ``["tcp/127.0.0.1:7447"]``.
+    connect : sequence of str
+        Endpoints to connect to (retried until the peer listens).
+
+    Returns
+    -------
+    zenoh.Config
+    """
+    zenoh = require_zenoh()
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps("peer"))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    c.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    c.insert_json5("transport/link/tx/lease", str(LEASE_MS))
+    return c
+
+
+def open_session(listen: Sequence[str], connect: Sequence[str]) -> Any:
+    """Open a locked-down Zenoh session (see :func:`session_config`).
+
+    Parameters
+    ----------
+    listen, connect : sequence of str
+        Endpoints.
+
+    Returns
+    -------
+    zenoh.Session
+    """
+    zenoh = require_zenoh()
+    return zenoh.open(session_config(listen, connect))
+
+
+def free_ports(n: int, host: str = "127.0.0.1") -> list[int]:
+    """``n`` distinct TCP ports free on ``host`` now (bound to port 0, then released).
+
+    Parameters
+    ----------
+    n : int
+        How many.
+    host : str
+        The interface.
+
+    Returns
+    -------
+    list of int
+    """
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            s.bind((host, 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+def team_key(name: str, suffix: str = "") -> str:
+    """A team's key-space word: letters, digits, ``-`` and ``_`` only (no Zenoh wildcard).
+
+    Parameters
+    ----------
+    name : str
+        The scenario's name.
+    suffix : str
+        Appended after ``-`` (a launch id), if given.
+
+    Returns
+    -------
+    str
+    """
+    word = "".join(c if c.isascii() and (c.isalnum() or c in "-_") else "_" for c in name) or "team"
+    return f"{word}-{suffix}" if suffix else word
