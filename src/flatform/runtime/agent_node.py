@@ -326,6 +326,7 @@ class AgentNode:
             ref[0, 2] = max(self.hold_ref[0, 2] - dz, floor)
             ref[1, 2] = -LAND_SPEED if ref[0, 2] > floor else 0.0
             self.par_hold[A.P_ZD] = max(self.zd0 - dz, 0.0)
+        ref.setflags(write=False)  # the type of the reference samples: no new compilation of the step
         return ref
 
     def _loop(self, pub_msg: Any, pub_cmd: Any) -> None:
@@ -400,6 +401,8 @@ class AgentNode:
             self.steps += 1
             k_last = k
         self.cpu_s = time.process_time() - t_cpu0
+        time.sleep(0.05)  # the last messages in flight count as delivered
+        self._drain_msgs(latest_stamp)
 
     # ---- results ----------------------------------------------------------------------------
     def stats(self) -> dict[str, Any]:

@@ -114,6 +114,8 @@ class Launch:
         None
         """
         common = ["--team", self.team]
+        for old in ["started", "pids", "world.npz", "world.json"] + [f"agent_{i}.{e}" for i in range(self.n) for e in ("npz", "json")]:
+            (self.work / old).unlink(missing_ok=True)  # a reused folder: no stale start time or records
         self._spawn(
             "world",
             ["world", self.file, *common, "--listen", self._ep("world"), "--truth", str(self.work / "world.npz"), "--started", str(self.work / "started")],
@@ -125,6 +127,7 @@ class Launch:
                 args += ["--connect", c]
             args += ["--drop", repr(self.drop), "--delay-periods", str(self.delay), "--seed", str(self.seed), "--leaderless", self.leaderless]
             self._spawn(f"agent_{i}", args)
+        (self.work / "pids").write_text(" ".join(str(p.pid) for p in self.procs.values()))
 
     def started_at(self, timeout: float) -> float:
         """Wait until the world flies; its wall-clock start time.
