@@ -938,6 +938,7 @@ def _add_runtime_parsers(sub: Any) -> None:
     g = sub.add_parser("agent", parents=[net], help="one agent's controller on Zenoh (the simulator's compiled agent step)")
     g.add_argument("--id", type=int, required=True, help="the agent, 0..n-1")
     g.add_argument("--stats", metavar="FILE", help="write the records (.npz) and statistics (.json) here")
+    g.add_argument("--start-timeout", type=float, default=120.0, help="seconds to wait for the neighbours and the first measurement")
     _add_wire_faults(g)
     _add_overrides(g)
     g.set_defaults(func=cmd_agent)
@@ -1005,7 +1006,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
     sc, plan = _load(args.scenario, argparse.Namespace(**{**vars(args), "no_analysis": True}))
     node = AgentNode(plan, args.id, args.team, args.listen, args.connect, args.drop, args.delay_periods, sc.sim.seed, args.leaderless)
     _stop_on_sigterm(node.world_gone)
-    st = node.run(args.stats)
+    st = node.run(args.stats, args.start_timeout)
     print(f"agent {args.id}: {st['steps']} steps, {st['deadline_misses']} deadline misses")
     return 0
 

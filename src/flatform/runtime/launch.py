@@ -72,6 +72,8 @@ class Launch:
         ``hold`` or ``land``.
     neighbours : sequence of sequence of int
         Graph neighbours of each agent (either direction), for the links.
+    barrier_timeout : float
+        Seconds the processes get to start and pass the barrier.
     """
 
     def __init__(
@@ -85,7 +87,9 @@ class Launch:
         seed: int = 0,
         leaderless: str = "hold",
         neighbours: Sequence[Sequence[int]] = (),
+        barrier_timeout: float = BARRIER_TIMEOUT_S,
     ) -> None:
+        self.barrier_timeout = float(barrier_timeout)
         self.file, self.n, self.team, self.work = str(scenario_file), int(n_agents), team, Path(workdir)
         self.drop, self.delay, self.seed, self.leaderless = drop, int(delay_periods), int(seed), leaderless
         self.nbrs = [list(x) for x in neighbours] or [[] for _ in range(self.n)]
@@ -118,11 +122,12 @@ class Launch:
             (self.work / old).unlink(missing_ok=True)  # a reused folder: no stale start time or records
         self._spawn(
             "world",
-            ["world", self.file, *common, "--listen", self._ep("world"), "--truth", str(self.work / "world.npz"), "--started", str(self.work / "started")],
+            ["world", self.file, *common, "--listen", self._ep("world"), "--truth", str(self.work / "world.npz"), "--started", str(self.work / "started"), "--barrier-timeout", repr(self.barrier_timeout)],
         )
         for i in range(self.n):
             conn = [self._ep("world")] + [self._ep(j) for j in sorted(set(self.nbrs[i])) if j < i]
             args = ["agent", self.file, "--id", str(i), *common, "--listen", self._ep(i), "--stats", str(self.work / f"agent_{i}.npz")]
+            args += ["--start-timeout", repr(self.barrier_timeout)]
             for c in conn:
                 args += ["--connect", c]
             args += ["--drop", repr(self.drop), "--delay-periods", str(self.delay), "--seed", str(self.seed), "--leaderless", self.leaderless]
@@ -313,6 +318,7 @@ def launch(
     leaderless: str = "hold",
     workdir: str | os.PathLike | None = None,
     timeout: float | None = None,
+    barrier_timeout: float = BARRIER_TIMEOUT_S,
 ) -> tuple[Any, dict[str, Any]]:
     """Run a scenario's plan as processes on loopback; its Result and the runtime's metrics.
 
@@ -334,6 +340,8 @@ def launch(
         Folder for the processes' files (default: a temporary folder, removed).
     timeout : float, optional
         Bound on the whole launch, s (default: barrier timeout + 3 x duration + 30).
+    barrier_timeout : float
+        Seconds the processes get to start and hear their neighbours.
 
     Returns
     -------
@@ -367,11 +375,11 @@ def launch(
     try:
         f = work / "scenario.toml"
         f.write_text(scenario_to_toml(sc, header=f"scenario of this launch ({sc.name})"))
-        bound = timeout if timeout is not None else BARRIER_TIMEOUT_S + 3.0 * sc.sim.duration + 30.0
+        bound = timeout if timeout is not None else barrier_timeout + 3.0 * sc.sim.duration + 30.0
         t_wall = time.perf_counter()
-        with Launch(f, n, team_key(sc.name, f"{os.getpid()}-{int(time.time() * 1000) % 100000}"), work, drop, delay_periods, sc.sim.seed, leaderless, nbr) as L:
+        with Launch(f, n, team_key(sc.name, f"{os.getpid()}-{int(time.time() * 1000) % 100000}"), work, drop, delay_periods, sc.sim.seed, leaderless, nbr, barrier_timeout) as L:
             L.start()
-            t0 = L.started_at(BARRIER_TIMEOUT_S)
+            t0 = L.started_at(barrier_timeout + 10.0)
             for a, t in sorted(kill, key=lambda x: x[1]):
                 time.sleep(max(0.0, t0 + float(t) - time.time()))
                 L.kill(int(a))

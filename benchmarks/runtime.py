@@ -1,0 +1,89 @@
+"""Scale of the decentralized runtime: ``flatform launch`` at N = 4, 16, 64 agents on this machine.
+
+hover-circle (a ring, polygon formation for N > 4), 50 Hz control, 1 kHz physics, real time.
+Per N: deadline misses (fraction of the agents' periods), latency p50/p99 over every link,
+commands missing at the world, the world's late physics steps and worst lag, CPU seconds per
+agent, start-up time, the formation error against ``flatform run`` of the same scenario, and
+the load average of the machine before and after (it is shared). Never asserts a time.
+
+    PYTHONPATH=src python benchmarks/runtime.py [--sizes 4,16,64] [--duration 10] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import numpy as np
+
+
+def _load() -> list[float]:
+    with open("/proc/loadavg") as f:
+        return [float(x) for x in f.read().split()[:3]]
+
+
+def one(n: int, duration: float) -> dict:
+    from flatform.runtime import launch
+    from flatform.scenario import get_scenario
+    from flatform.sim.engine import simulate
+
+    ov = {"sim.duration": duration}
+    if n != 4:
+        ov.update({"team.n_agents": n, "graph.kind": "ring", "formation.shape": "polygon"})
+    plan = get_scenario("hover-circle").with_overrides(ov).build()
+    load0 = _load()
+    t0 = time.perf_counter()
+    try:
+        res, rm = launch(plan, barrier_timeout=300.0)
+    except Exception as exc:  # noqa: BLE001 - report what broke
+        return {"n": n, "error": f"{type(exc).__name__}: {exc}"[:400], "load_before": load0, "load_after": _load()}
+    wall = time.perf_counter() - t0
+    ref = simulate(plan)
+    cpu = list(rm["cpu_s"].values())
+    return {
+        "n": n,
+        "status": str(res.status),
+        "wall_s": wall,
+        "deadline_miss_fraction": rm["deadline_misses"]["fraction"],
+        "deadline_misses": rm["deadline_misses"]["total"],
+        "latency_p50_ms": 1e3 * rm["latency"]["p50_s"],
+        "latency_p99_ms": 1e3 * rm["latency"]["p99_s"],
+        "missing_commands": int(np.sum(rm["missing_commands"])),
+        "world_late_physics_steps": rm["world_late_physics_steps"],
+        "world_max_lag_ms": 1e3 * rm["world_max_lag_s"],
+        "cpu_s_per_agent_mean": float(np.mean(cpu)),
+        "cpu_fraction_per_agent": float(np.mean(cpu)) / duration,
+        "formation_error_rms_ratio": res.metrics()["formation_error_rms_m"] / ref.metrics()["formation_error_rms_m"],
+        "load_before": load0,
+        "load_after": _load(),
+    }
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", default="4,16,64")
+    p.add_argument("--duration", type=float, default=10.0)
+    p.add_argument("--json", action="store_true")
+    a = p.parse_args()
+    os.environ.setdefault("PYTHONPATH", os.path.join(os.path.dirname(__file__), "..", "src"))
+    rows = [one(int(n), a.duration) for n in a.sizes.split(",")]
+    print(f"{'N':>4} {'status':10} {'miss %':>8} {'p50 ms':>7} {'p99 ms':>7} {'missing cmd':>11} {'world late':>10} {'lag ms':>7} {'CPU/agent':>9} {'err ratio':>9} load")
+    for r in rows:
+        if "error" in r:
+            print(f"{r['n']:>4} FAILED {r['error']} (load {r['load_before']} -> {r['load_after']})")
+            continue
+        print(
+            f"{r['n']:>4} {r['status']:10} {100 * r['deadline_miss_fraction']:8.3f} {r['latency_p50_ms']:7.2f} {r['latency_p99_ms']:7.2f} "
+            f"{r['missing_commands']:11d} {r['world_late_physics_steps']:10d} {r['world_max_lag_ms']:7.1f} {100 * r['cpu_fraction_per_agent']:8.1f}% "
+            f"{r['formation_error_rms_ratio']:9.4f} {r['load_before'][0]:.1f}->{r['load_after'][0]:.1f}"
+        )
+    if a.json:
+        print(json.dumps(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
