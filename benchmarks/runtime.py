@@ -70,7 +70,9 @@ def main() -> int:
     a = p.parse_args()
     os.environ.setdefault("PYTHONPATH", os.path.join(os.path.dirname(__file__), "..", "src"))
     rows = [one(int(n), a.duration) for n in a.sizes.split(",")]
-    print(f"{'N':>4} {'status':10} {'miss %':>8} {'p50 ms':>7} {'p99 ms':>7} {'missing cmd':>11} {'world late':>10} {'lag ms':>7} {'CPU/agent':>9} {'err ratio':>9} load")
+    print(
+        f"{'N':>4} {'status':10} {'miss %':>8} {'p50 ms':>7} {'p99 ms':>7} {'missing cmd':>11} {'world late':>10} {'lag ms':>7} {'CPU/agent':>9} {'err ratio':>9} load"
+    )
     for r in rows:
         if "error" in r:
             print(f"{r['n']:>4} FAILED {r['error']} (load {r['load_before']} -> {r['load_after']})")

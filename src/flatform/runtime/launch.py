@@ -122,7 +122,19 @@ class Launch:
             (self.work / old).unlink(missing_ok=True)  # a reused folder: no stale start time or records
         self._spawn(
             "world",
-            ["world", self.file, *common, "--listen", self._ep("world"), "--truth", str(self.work / "world.npz"), "--started", str(self.work / "started"), "--barrier-timeout", repr(self.barrier_timeout)],
+            [
+                "world",
+                self.file,
+                *common,
+                "--listen",
+                self._ep("world"),
+                "--truth",
+                str(self.work / "world.npz"),
+                "--started",
+                str(self.work / "started"),
+                "--barrier-timeout",
+                repr(self.barrier_timeout),
+            ],
         )
         for i in range(self.n):
             conn = [self._ep("world")] + [self._ep(j) for j in sorted(set(self.nbrs[i])) if j < i]
@@ -377,7 +389,18 @@ def launch(
         f.write_text(scenario_to_toml(sc, header=f"scenario of this launch ({sc.name})"))
         bound = timeout if timeout is not None else barrier_timeout + 3.0 * sc.sim.duration + 30.0
         t_wall = time.perf_counter()
-        with Launch(f, n, team_key(sc.name, f"{os.getpid()}-{int(time.time() * 1000) % 100000}"), work, drop, delay_periods, sc.sim.seed, leaderless, nbr, barrier_timeout) as L:
+        with Launch(
+            f,
+            n,
+            team_key(sc.name, f"{os.getpid()}-{int(time.time() * 1000) % 100000}"),
+            work,
+            drop,
+            delay_periods,
+            sc.sim.seed,
+            leaderless,
+            nbr,
+            barrier_timeout,
+        ) as L:
             L.start()
             t0 = L.started_at(barrier_timeout + 10.0)
             for a, t in sorted(kill, key=lambda x: x[1]):
