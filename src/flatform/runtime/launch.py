@@ -545,9 +545,10 @@ def write_launch(args: Any, sc: Any, plan: Any, kills: Sequence[tuple[int, float
             atomic_write_text(tmp / "scenario.toml", scenario_to_toml(sc, header=f"scenario of this launch ({sc.name})"))
     m = res.metrics()
     lat = rm["latency"]
+    after = m["formation_error_rms_after_settle_m"]
     print(
         f"{sc.name} (launch): {res.status}{' (' + res.reason + ')' if res.reason else ''}; RMS formation error "
-        f"{m['formation_error_rms_m']:.4g} m, {m['formation_error_rms_after_settle_m']} after settling; latency p50 "
+        f"{m['formation_error_rms_m']:.4g} m, {'n/a' if after is None or after != after else f'{after:.4g} m'} after settling; latency p50 "
         f"{(lat['p50_s'] or float('nan')) * 1e3:.3f} ms p99 {(lat['p99_s'] or float('nan')) * 1e3:.3f} ms; "
         f"deadline misses {rm['deadline_misses']['total']}; wrote {out}/"
     )
