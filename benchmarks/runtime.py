@@ -15,6 +15,8 @@ import argparse
 import json
 import os
 import sys
+import tempfile
+import threading
 import time
 
 import numpy as np
@@ -25,7 +27,33 @@ def _load() -> list[float]:
         return [float(x) for x in f.read().split()[:3]]
 
 
-def one(n: int, duration: float) -> dict:
+def _avail_gb() -> float:
+    with open("/proc/meminfo") as f:
+        for line in f:
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) / 2**20
+    return float("nan")
+
+
+def _pss_gb(workdir: str) -> float:
+    """Proportional set size of the launch's processes (shared pages counted once overall), GB."""
+    tot = 0
+    try:
+        pids = open(os.path.join(workdir, "pids")).read().split()
+    except OSError:
+        return float("nan")
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/smaps_rollup") as f:
+                for line in f:
+                    if line.startswith("Pss:"):
+                        tot += int(line.split()[1])
+        except OSError:
+            pass
+    return tot / 2**20
+
+
+def one(n: int, duration: float, pss_per_process_gb: float | None) -> dict:
     from flatform.runtime import launch
     from flatform.scenario import get_scenario
     from flatform.sim.engine import simulate
@@ -35,11 +63,35 @@ def one(n: int, duration: float) -> dict:
         ov.update({"team.n_agents": n, "graph.kind": "ring", "formation.shape": "polygon"})
     plan = get_scenario("hover-circle").with_overrides(ov).build()
     load0 = _load()
+    avail = _avail_gb()
+    if pss_per_process_gb and (n + 1) * pss_per_process_gb > 0.8 * avail:
+        return {
+            "n": n,
+            "error": f"refused: {n + 1} processes x {pss_per_process_gb:.3f} GB > 80 % of the {avail:.1f} GB available",
+            "load_before": load0,
+            "load_after": load0,
+        }
     t0 = time.perf_counter()
-    try:
-        res, rm = launch(plan, barrier_timeout=300.0)
-    except Exception as exc:  # noqa: BLE001 - report what broke
-        return {"n": n, "error": f"{type(exc).__name__}: {exc}"[:400], "load_before": load0, "load_after": _load()}
+    t0_wall = time.time()
+    pss = []
+    with tempfile.TemporaryDirectory(prefix="flatform-bench-") as work:
+        stop = threading.Event()
+
+        def sample() -> None:
+            while not stop.wait(1.0):
+                if os.path.exists(os.path.join(work, "started")):
+                    pss.append(_pss_gb(work))
+
+        th = threading.Thread(target=sample, daemon=True)
+        th.start()
+        try:
+            res, rm = launch(plan, barrier_timeout=600.0, workdir=work)
+        except Exception as exc:  # noqa: BLE001 - report what broke
+            return {"n": n, "error": f"{type(exc).__name__}: {exc}"[:400], "load_before": load0, "load_after": _load()}
+        finally:
+            stop.set()
+            th.join()
+        started = float(open(os.path.join(work, "started")).read())
     wall = time.perf_counter() - t0
     ref = simulate(plan)
     cpu = list(rm["cpu_s"].values())
@@ -57,6 +109,10 @@ def one(n: int, duration: float) -> dict:
         "cpu_s_per_agent_mean": float(np.mean(cpu)),
         "cpu_fraction_per_agent": float(np.mean(cpu)) / duration,
         "formation_error_rms_ratio": res.metrics()["formation_error_rms_m"] / ref.metrics()["formation_error_rms_m"],
+        "startup_s": started - t0_wall,
+        "pss_gb": max(pss) if pss else None,
+        "pss_per_process_gb": (max(pss) / (n + 1)) if pss else None,
+        "mem_available_gb": avail,
         "load_before": load0,
         "load_after": _load(),
     }
@@ -69,7 +125,11 @@ def main() -> int:
     p.add_argument("--json", action="store_true")
     a = p.parse_args()
     os.environ.setdefault("PYTHONPATH", os.path.join(os.path.dirname(__file__), "..", "src"))
-    rows = [one(int(n), a.duration) for n in a.sizes.split(",")]
+    rows: list[dict] = []
+    per = None
+    for n in a.sizes.split(","):
+        rows.append(one(int(n), a.duration, per))
+        per = rows[-1].get("pss_per_process_gb") or per
     print(
         f"{'N':>4} {'status':10} {'miss %':>8} {'p50 ms':>7} {'p99 ms':>7} {'missing cmd':>11} {'world late':>10} {'lag ms':>7} {'CPU/agent':>9} {'err ratio':>9} load"
     )
@@ -80,7 +140,7 @@ def main() -> int:
         print(
             f"{r['n']:>4} {r['status']:10} {100 * r['deadline_miss_fraction']:8.3f} {r['latency_p50_ms']:7.2f} {r['latency_p99_ms']:7.2f} "
             f"{r['missing_commands']:11d} {r['world_late_physics_steps']:10d} {r['world_max_lag_ms']:7.1f} {100 * r['cpu_fraction_per_agent']:8.1f}% "
-            f"{r['formation_error_rms_ratio']:9.4f} {r['load_before'][0]:.1f}->{r['load_after'][0]:.1f}"
+            f"{r['formation_error_rms_ratio']:9.4f} {r['pss_gb'] or float('nan'):6.2f} {r['startup_s']:7.1f} {r['load_before'][0]:.1f}->{r['load_after'][0]:.1f}"
         )
     if a.json:
         print(json.dumps(rows))

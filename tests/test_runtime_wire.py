@@ -136,7 +136,7 @@ def test_cli_bad_runtime_input_is_one_line_exit_2(capsys):
     assert main(["agent", "hover-circle", "--id", "9"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--id: agent 9 is not in the team of 4" in err
-    assert main(["agent", "aggressive-team/exact-ideal", "--id", "1"]) == 2
+    assert main(["agent", "hover-circle", "--id", "1", "--set", "feedforward.mode=ideal", "--start-timeout", "1"]) == 2
     assert "feedforward.mode: 'ideal'" in capsys.readouterr().err
     assert main(["launch", "hover-circle", "--out", "/nonexistent-dir/x", "--kill", "two@1"]) == 2
     assert "--kill: AGENT@T" in capsys.readouterr().err
