@@ -129,6 +129,7 @@ def main() -> int:
     per = None
     for n in a.sizes.split(","):
         rows.append(one(int(n), a.duration, per))
+        print(json.dumps(rows[-1]), flush=True)
         per = rows[-1].get("pss_per_process_gb") or per
     print(
         f"{'N':>4} {'status':10} {'miss %':>8} {'p50 ms':>7} {'p99 ms':>7} {'missing cmd':>11} {'world late':>10} {'lag ms':>7} {'CPU/agent':>9} {'err ratio':>9} load"

@@ -186,7 +186,11 @@ class AgentNode:
         key = str(sample.key_expr).rsplit("/", 1)[-1]
         self.events_q.append((key, sample.kind.name if hasattr(sample.kind, "name") else str(sample.kind), time.time()))
         if key == "world":
-            (self.world_gone if "DELETE" in str(sample.kind) else self.world_seen).set()
+            if "DELETE" in str(sample.kind):
+                self.world_gone.set()
+            else:  # (again: a link that came back after a lease expired under load)
+                self.world_gone.clear()
+                self.world_seen.set()
         self.wake.set()
 
     # ---- the process ------------------------------------------------------------------------
@@ -255,8 +259,8 @@ class AgentNode:
         while time.monotonic() < t_end:
             if self.meas_q:
                 return
-            if self.world_gone.is_set():
-                raise ScenarioError("the world ended before the start")
+            # (the world's token may go and come back before the start: a lease that expired on a
+            # loaded machine; only the timeout ends the wait)
             pub_msg.put(wire.encode(wire.HELLO, self.i, self.i, hello, time.time()))
             hello += 1
             while self.msg_q:
@@ -265,7 +269,7 @@ class AgentNode:
                 if m.kind == wire.MSG:  # the world started: keep it for the first period
                     self.msg_q.appendleft((m, _))
                     break
-            if not ready and self.heard.all() and self.world_seen.is_set():
+            if not ready and self.heard.all() and self.world_seen.is_set() and not self.world_gone.is_set():
                 keep.append(live.declare_token(f"{ns}/ready/{self.i}"))
                 ready = True
             self.wake.wait(0.02)
@@ -275,9 +279,16 @@ class AgentNode:
     def _drain_events(self) -> None:
         while self.events_q:
             key, kind, tw = self.events_q.popleft()
-            if "DELETE" not in kind or key == "world":
+            if key == "world":
                 continue
             j = int(key)
+            if "DELETE" not in kind:  # back (a link that came back after its lease expired)
+                if j in self.nbrs and not self.alive[self.nbrs.index(j)]:
+                    self.alive[self.nbrs.index(j)] = True
+                    self.events.append({"event": "neighbour_back", "agent": self.i, "neighbour": j, "wall": tw})
+                if j in self.leaders:
+                    self.leaders_alive.add(j)
+                continue
             if j in self.nbrs and self.alive[self.nbrs.index(j)]:
                 self.alive[self.nbrs.index(j)] = False
                 self.events.append({"event": "neighbour_lost", "agent": self.i, "neighbour": j, "wall": tw})

@@ -111,9 +111,14 @@ class WorldNode:
                     self.rec_u[m.seq, j] = m.data
         while self.alive_q:
             j, kind, tw = self.alive_q.popleft()
-            if "DELETE" in kind and 0 <= j < self.n and not self.dead[j]:
+            if not 0 <= j < self.n:
+                continue
+            if "DELETE" in kind and not self.dead[j]:
                 self.dead[j] = True
                 self.events.append({"event": "agent_lost", "agent": j, "wall": tw, "t": k * self.T})
+            elif "DELETE" not in kind and self.dead[j]:  # back: its link's lease had expired under load
+                self.dead[j] = False
+                self.events.append({"event": "agent_back", "agent": j, "wall": tw, "t": k * self.T})
 
     def run(self, truth_path: str | os.PathLike | None = None, barrier_timeout: float = 120.0, started_path: str | os.PathLike | None = None) -> dict[str, Any]:
         """Wait for the barrier, fly the scenario's duration in real time, write the ground truth.
