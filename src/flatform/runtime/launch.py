@@ -270,7 +270,8 @@ def runtime_metrics(world: dict[str, Any], agents: Sequence[dict[str, Any] | Non
     -------
     dict
         ``links`` (``"j->i"``: delivered fraction of what j sent, latency p50/p99),
-        ``latency`` over every link, ``deadline_misses`` (total, per agent, fraction),
+        ``latency`` over every link, ``deadline_misses`` (total, per agent, fraction of the
+        periods of the agents that reported; a skipped period counts as a miss),
         ``missing_commands``, ``cpu_s`` per agent, ``dropped`` (validator counts summed),
         ``events`` (kills, detections with ``detect_s``, leaderless rules).
     """
@@ -305,11 +306,11 @@ def runtime_metrics(world: dict[str, Any], agents: Sequence[dict[str, Any] | Non
                 e["detect_s"] = e["wall"] - kill_wall[e["neighbour"]]
             events.append(e)
     events = list(kills) + [e for e in world.get("events", [])] + events
-    steps = sum(a["steps"] for a in agents if a) or 1
+    periods = max(1, k_end * sum(1 for a in agents if a))  # the periods of the agents that reported
     return {
         "links": links,
         "latency": _percentiles(lat_all),
-        "deadline_misses": {"total": int(sum(miss.values())), "per_agent": miss, "fraction": sum(miss.values()) / steps},
+        "deadline_misses": {"total": int(sum(miss.values())), "per_agent": miss, "fraction": sum(miss.values()) / periods},
         "missing_commands": world.get("missing_commands"),
         "world_late_physics_steps": world.get("late_physics_steps"),
         "world_max_lag_s": world.get("max_lag_s"),
