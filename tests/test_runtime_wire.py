@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from flatform import agent as A
 from flatform.runtime import wire
-from flatform.runtime.inbox import HAS_AGE_COLUMN, build_inbox
+from flatform.runtime.inbox import build_inbox
 
 
 def _validator():
@@ -95,18 +95,13 @@ def test_inbox_rows_ages_and_left_out_rows():
     # the estimate in message seq is c(seq - 1): ages 2 and 1 at period 10
     assert age[0] == 2 and age[1] == 1
     np.testing.assert_array_equal(est[1].ravel(), msg[1, A.MSG_LEN :])
-    if HAS_AGE_COLUMN:
-        assert rows == 3 and inbox[0, A.NB_OFF + 3] == 1.0 and inbox[2, A.NB_OFF + 3] < 0
-    else:
-        assert rows == 2  # the neighbour never heard from is left out of (30)
+    # the neighbour never heard from has a negative age: left out of (30)
+    assert rows == 3 and inbox[0, A.NB_AGE] == 1.0 and inbox[2, A.NB_AGE] < 0
     alive[0] = False  # neighbour 0 died: left out (or negative age)
     rows = build_inbox(10, seq, msg, offs, alive, src, 5, inbox, est, age)
-    if HAS_AGE_COLUMN:
-        assert rows == 3 and inbox[0, A.NB_OFF + 3] < 0 and age[0] == -1
-    else:
-        assert rows == 1
-        np.testing.assert_array_equal(inbox[0, : A.MSG_LEN], msg[1, : A.MSG_LEN])
-        assert age[0] == 1
+    assert rows == 3 and inbox[0, A.NB_AGE] < 0 and age[0] == -1
+    np.testing.assert_array_equal(inbox[1, : A.MSG_LEN], msg[1, : A.MSG_LEN])
+    assert age[1] == 1
 
 
 def test_too_old_estimate_is_not_used():

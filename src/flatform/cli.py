@@ -989,9 +989,13 @@ def _add_runtime_parsers(sub: Any) -> None:
 
 
 def _add_wire_faults(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--drop", type=float, default=0.0, help="wire fault: probability that a message is not sent (seeded)")
-    p.add_argument("--delay-periods", type=int, default=0, help="wire fault: extra delay of every message, control periods")
-    p.add_argument("--leaderless", choices=["hold", "land"], default="hold", help="what followers do once every leader is gone")
+    p.add_argument("--drop", type=float, default=None, help="wire fault: probability that a message is not sent (seeded; default faults.packet_loss, else 0)")
+    p.add_argument(
+        "--delay-periods", type=int, default=None, help="wire fault: extra delay of every message, control periods (default faults.delay_periods, else 0)"
+    )
+    p.add_argument(
+        "--leaderless", choices=["hold", "land"], default=None, help="what followers do once every leader is gone (default faults.leaderless_rule, else hold)"
+    )
 
 
 def _stop_on_sigterm(event: Any) -> None:
@@ -1039,7 +1043,10 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from .runtime.agent_node import AgentNode
 
     sc, plan = _load(args.scenario, argparse.Namespace(**{**vars(args), "no_analysis": True}))
-    node = AgentNode(plan, args.id, args.team, args.listen, args.connect, args.drop, args.delay_periods, sc.sim.seed, args.leaderless)
+    from .runtime.launch import wire_faults
+
+    drop, delay, leaderless = wire_faults(sc, args.drop, args.delay_periods, args.leaderless, warn=False)
+    node = AgentNode(plan, args.id, args.team, args.listen, args.connect, drop, delay, sc.sim.seed, leaderless)
     _stop_on_sigterm(node.world_gone)
     st = node.run(args.stats, args.start_timeout)
     print(f"agent {args.id}: {st['steps']} steps, {st['deadline_misses']} deadline misses")

@@ -2,11 +2,10 @@
 
 The same rows the simulator's kernel gathers (``flatform.sim._driver``), built from what
 arrived over the wire: per graph neighbour j (CSR order) its message (``MSG_LEN`` floats),
-the offset d_j0 agent i knows from the formation, and, when the agent step has the age
-column of the stale-message contract (``agent.NB_LEN > agent.NB_OFF + 3``), the age of the
-message in control periods (negative: no usable message). Without that column a row with
-no usable message (never received, neighbour dead) is left out of the inbox, which is what
-the contract's kernel does with a negative age: eq. (30) renormalized over the rest.
+the offset d_j0 agent i knows from the formation, and the age of the message in control
+periods (``NB_AGE``; negative: no usable message, never received or neighbour dead), which
+the agent step leaves out of eq. (30), renormalized over the rest; a late message is
+treated by the agent's stale policy (``faults.stale_policy``, ``P_STALE``).
 """
 
 from __future__ import annotations
@@ -15,10 +14,7 @@ import numpy as np
 
 from .. import agent as A
 
-__all__ = ["HAS_AGE_COLUMN", "build_inbox"]
-
-#: the agent step reads an age column (the stale-message contract); remove the condition after merge
-HAS_AGE_COLUMN = A.NB_LEN > A.NB_OFF + 3
+__all__ = ["build_inbox"]
 
 
 def build_inbox(
@@ -62,20 +58,17 @@ def build_inbox(
     Returns
     -------
     int
-        Rows to pass to the step: n_nb with the age column, else the usable rows, moved
-        to the front (the step takes ``inbox[:rows]``, ``nb_est[:rows]``, ``nb_age[:rows]``).
+        Rows to pass to the step: n_nb (the step takes ``inbox[:rows]``, ``nb_est[:rows]``,
+        ``nb_age[:rows]``).
     """
     n_est = nb_est.shape[1] * nb_est.shape[2] if nb_est.ndim == 3 else 0
     r = 0
     for j in range(latest_seq.shape[0]):
         seq = int(latest_seq[j])
         usable = alive[j] and seq >= 0
-        if not usable and not HAS_AGE_COLUMN:
-            continue  # left out of (30): renormalized over the rest
         inbox[r, A.NB_MSG : A.NB_MSG + A.MSG_LEN] = latest_msg[j, : A.MSG_LEN] if seq >= 0 else 0.0
         inbox[r, A.NB_OFF : A.NB_OFF + 3] = offsets[j]
-        if HAS_AGE_COLUMN:
-            inbox[r, A.NB_OFF + 3] = float(k - seq) if usable else -1.0
+        inbox[r, A.NB_AGE] = float(k - seq) if usable else -1.0
         if n_est:
             age = k - (seq - 1)  # the estimate in message seq is c_j(seq - 1)
             if usable and est_src[j] and seq >= 1 and age <= max_age:

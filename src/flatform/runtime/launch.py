@@ -495,6 +495,51 @@ def _report_section(rm: dict[str, Any]) -> str:
     )
 
 
+#: the fields of the ``faults`` section the runtime applies on the wire (the rest are simulator-only)
+WIRE_FAULT_FIELDS = ("packet_loss", "delay_periods", "leaderless_rule", "stale_policy", "seed")
+
+
+def wire_faults(sc: Any, drop: float | None, delay_periods: int | None, leaderless: str | None, warn: bool = True) -> tuple[float, int, str]:
+    """The wire faults of a launch: the command line's, else the scenario's ``faults`` section.
+
+    ``faults.packet_loss`` -> ``drop``, ``faults.delay_periods`` -> ``delay_periods``,
+    ``faults.leaderless_rule`` -> ``leaderless``; ``faults.stale_policy`` is the agent step's own
+    (its parameter row). Any other fault the section sets (jitter,
+    bursts, per-link overrides, sensor faults, events) is not reproduced on the wire: one
+    warning line names those fields.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    drop : float or None
+        ``--drop`` (probability that a message is not sent), None: from the scenario.
+    delay_periods : int or None
+        ``--delay-periods`` (control periods), None: from the scenario.
+    leaderless : {"hold", "land"} or None
+        ``--leaderless``, None: from the scenario.
+    warn : bool
+        Print the warning line for faults the wire does not reproduce.
+
+    Returns
+    -------
+    tuple of (float, int, str)
+        drop probability, delay in control periods, leaderless rule.
+    """
+    import sys
+
+    f = getattr(sc, "faults", None)
+    if f is not None and warn:
+        defaults = type(f)()
+        ignored = [n for n in type(f).model_fields if n not in WIRE_FAULT_FIELDS and getattr(f, n) != getattr(defaults, n)]
+        if ignored:
+            print(f"warning: faults.{', faults.'.join(ignored)}: not reproduced by the runtime (only {', '.join(WIRE_FAULT_FIELDS)})", file=sys.stderr)
+    drop = drop if drop is not None else (f.packet_loss if f is not None else 0.0)
+    delay = delay_periods if delay_periods is not None else (f.delay_periods if f is not None else 0)
+    rule = leaderless if leaderless is not None else (f.leaderless_rule if f is not None else "hold")
+    return float(drop), int(delay), str(rule)
+
+
 def write_launch(args: Any, sc: Any, plan: Any, kills: Sequence[tuple[int, float]]) -> int:
     """`flatform launch`: run, then write what ``flatform run`` writes plus ``runtime.json``.
 
@@ -523,7 +568,8 @@ def write_launch(args: Any, sc: Any, plan: Any, kills: Sequence[tuple[int, float
 
     out = Path(args.out)
     with OutputClaim(out, command=args.command_line, version=__version__) as claim:
-        res, rm = launch(plan, drop=args.drop, delay_periods=args.delay_periods, kill=kills, leaderless=args.leaderless)
+        drop, delay, leaderless = wire_faults(sc, args.drop, args.delay_periods, args.leaderless)
+        res, rm = launch(plan, drop=drop, delay_periods=delay, kill=kills, leaderless=leaderless)
         analysis = {"error": "skipped (--no-analysis)"} if args.no_analysis else analyze_safely(plan)
         with claim.stage() as tmp:
             if args.no_figures:
