@@ -58,6 +58,8 @@ class BuiltScenario:
         ``controller.gains``, built.
     cascaded : CascadedGains or None
         ``controller.cascaded``, built.
+    plants : tuple of RotorPlant, length n, or None
+        ``plant`` built per agent (:mod:`flatform.plant`); None for the ideal plant of eq. (3).
     """
 
     scenario: "Scenario"  # noqa: F821 (flatform.scenario.models.Scenario; not imported: models imports this module)
@@ -69,6 +71,7 @@ class BuiltScenario:
     n_agents: int
     gains: FlatnessGains | None = None  # controller.gains, built
     cascaded: CascadedGains | None = None  # controller.cascaded, built
+    plants: tuple[Any, ...] | None = None  # plant section, built: one flatform.plant.RotorPlant per agent; None: the ideal plant (eq. 3)
 
 
 def formation_offsets(f: Any, n: int) -> np.ndarray:
@@ -281,7 +284,9 @@ def build_scenario(sc: Any) -> BuiltScenario:
         cascaded = sc.controller.cascaded.build()
     with ctx.at("team.initial", tuple(type(sc.team.initial).model_fields)):
         x0 = initial_states(sc, ref, offsets, n, r0[:3])
-    return BuiltScenario(sc, topo, offsets, ref, vehicles, x0, n, gains, cascaded)
+    plant = getattr(sc, "plant", None)
+    plants = None if plant is None or plant.is_ideal else tuple(plant.build(v) for v in vehicles)
+    return BuiltScenario(sc, topo, offsets, ref, vehicles, x0, n, gains, cascaded, plants)
 
 
 def initial_states(sc: Any, ref: Reference, offsets: np.ndarray, n: int, r0: np.ndarray | None = None) -> np.ndarray:

@@ -13,6 +13,7 @@ A scenario has these sections (the same names as the TOML file sections):
 ``estimator``   the distributed reference estimator of ``feedforward.mode = "distributed-reference"`` (issue 13)
 ``sensors``     measurement noise, neighbour-velocity measurement
 ``sim``         duration, physics step, control period, recording, seed, divergence limit
+``plant``       the simulated plant: ideal (eq. 3, default) or rotors, motors, drag, mismatch (:mod:`.plant_model`)
 
 Validation happens in two stages, both raising errors that name the field path
 (``formation.offsets[3]``, ``graph.edges[2]``, ``team.vehicle.mass``):
@@ -71,6 +72,7 @@ from ..control.geometric import GeometricGains
 from ..errors import FlatformError
 from ..vehicle import QuadrotorParams
 from .build import VEHICLE_FIELDS, BuiltScenario, build_scenario
+from .plant_model import PlantModel, check_plant
 from .paths import (
     FieldError,
     check_agent_id,
@@ -101,6 +103,7 @@ __all__ = [
     "EstimatorModel",
     "SensorModel",
     "SimModel",
+    "PlantModel",
     "REFERENCE_KINDS",
     "PD_FORMATION_GAINS",
     "MAX_RECORD_GB",
@@ -913,6 +916,7 @@ class Scenario(_Model):
     estimator: EstimatorModel = EstimatorModel()
     sensors: SensorModel = SensorModel()
     sim: SimModel = SimModel()
+    plant: PlantModel = PlantModel()  # the simulated plant (issue 14); the controller keeps the nominal vehicle
 
     @model_validator(mode="after")
     def _cross(self) -> "Scenario":
@@ -1057,6 +1061,10 @@ def _check_cross(sc: Scenario) -> None:
             "raise sim.record_every, set sim.record_estimates = false or shorten sim.duration",
             sc.sim.record_every,
         )
+    # plant (issue 14): the rotors must be able to hold every vehicle of the team
+    if not sc.plant.is_ideal:
+        vs = [(f"team.vehicles[{k}]", v.build()) for k, v in enumerate(sc.team.vehicles)] if sc.team.vehicles else [("team.vehicle", sc.team.vehicle.build())]
+        check_plant(sc.plant, vs)
     # observer / sensors consistency (the observer needs the guidance velocity)
     if sc.observer.measured == "position-velocity" and not sc.sensors.neighbor_velocity and sc.feedforward.mode in ("observer", "observer-saturated"):
         raise FieldError(

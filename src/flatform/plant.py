@@ -1,0 +1,362 @@
+"""A realistic plant: rotors with first-order motors, a mixer, rotor speed limits, drag, model mismatch.
+
+The controller keeps its nominal model (:class:`~flatform.vehicle.QuadrotorParams`, eq. 3)
+and computes ``u = [F_T, tau_phi, tau_theta, tau_psi]`` as always. The rotor plant turns
+that input into rotor speeds and integrates the rigid body with the wrench the rotors and
+the air really give (the form of RotorPy's ``Multirotor``, ``rotorpy/vehicles/multirotor.py``
+of RotorPy 3.0.0, cited by line below):
+
+1. **Mixer** (the vehicle's onboard allocation, nominal coefficients): ``u = A w^2`` with
+   ``A = [[k, k, k, k], [k r_y,i], [-k r_x,i], [dir_i k_m]]`` (rows: thrust, roll, pitch, yaw
+   torque; r_i the rotor positions in the body frame), the matrix RotorPy builds as
+   ``f_to_TM`` times k_eta (multirotor.py l. 168-173). The commanded rotor speeds are
+   ``w_c = sqrt(clip(A^-1 u, w_min^2, w_max^2))`` (RotorPy clips the command the same way,
+   l. 211 and 475-478): **rotor saturation**, counted per control period.
+2. **Motors**: ``w_dot = (w_c - w) / tau_m`` (l. 281), the rotor speeds w are 4 more plant
+   states, integrated with the rigid body in RK4. ``tau_m = 0``: w = w_c (no lag).
+3. **Wrench** (body frame, l. 337-366): thrust ``T_i = k_eta,i w_i^2`` along body z, yaw
+   torque ``dir_i k_m,i w_i^2``; rotor drag (the "H force", linear in the airspeed)
+   ``H_i = -w_i diag(k_d, k_d, k_z) (v_b + Omega x r_i)`` at each hub, and parasitic drag
+   ``D = -|v_b| diag(c_Dx, c_Dy, c_Dz) v_b`` at the centre of mass, with the body-frame
+   airspeed ``v_b = R^T (v - w_wind)`` (l. 290); moments ``sum r_i x (T_i e3 + H_i)``.
+   RotorPy's translational lift k_h and flapping moment k_flap are not modelled (both are
+   0 in its ``crazyflie_params``).
+4. **Rigid body**: ``m v_dot = -m g e3 + R F_b`` and ``J Omega_dot = M_b - Omega x J Omega``
+   (eq. 3 with the full body force), in the Euler-angle form of :mod:`flatform.vehicle`.
+
+**Mismatch**: the plant's mass, inertia and thrust coefficients are the nominal ones times
+``mass_factor``, ``inertia_factor`` and ``thrust_factor`` (and per rotor
+``rotor_thrust_factors`` / ``rotor_torque_factors``); the mixer and the controller keep the
+nominal numbers. With factors 1, ``tau_m = 0``, no speed limits and no drag the plant is
+eq. (3) exactly (``A^-1`` then ``A``: equal to rounding; tested to 1e-9).
+
+The plant state is ``s = [x (12), w (4)]``: the 12 states of :mod:`flatform.vehicle` and the
+rotor speeds (rad/s).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from .errors import ParameterError
+from .vehicle import ANG, POS, RATE, VEL, QuadrotorParams, euler_rate_matrix, euler_rate_matrix_dot, rotation_matrix
+
+__all__ = [
+    "PLANT_PRESETS",
+    "RotorPlant",
+    "rotor_positions",
+    "mixer_matrix",
+    "rotor_speed_command",
+    "plant_wrench",
+    "plant_dynamics",
+    "hover_rotor_speeds",
+]
+
+#: Rotor parameters per preset (the rigid body and the arm length are the vehicle preset's
+#: of the same name).
+#:
+#: ``crazyflie``: RotorPy 3.0.0 ``rotorpy/vehicles/crazyflie_params.py`` (l. 15 arm length
+#: d = 0.043 m, l. 30-37 rotor positions (an X) and directions [1, -1, 1, -1], l. 48-51
+#: k_eta = 2.3e-8 N/(rad/s)^2, k_m = 7.8e-10 N m/(rad/s)^2, k_d = 10.2506e-7 kg/rad,
+#: k_z = 7.553e-7 kg/rad, l. 42-44 c_D = 0, l. 56-58 tau_m = 0.072 s, rotor speeds
+#: 0..2500 rad/s); mass and inertia (l. 20-23) are the ``crazyflie`` vehicle preset's.
+#:
+#: ``ardrone2``: NOT VERIFIED against a measurement; a consistent set for the vehicle preset
+#: (m = 0.42 kg, arm 0.1785 m, X configuration, thrust-to-weight 2, yaw torque limit
+#: 0.25 x the roll limit, all assumptions documented in :meth:`QuadrotorParams.preset`):
+#: w_max = 500 rad/s (about 4,800 rpm at the propeller, an assumption of the order of the
+#: AR.Drone's geared motors), k_eta = 2 m g / (4 w_max^2), k_m = 0.25 arm / sqrt(2) k_eta
+#: (the vehicle preset's yaw limit), tau_m = 0.05 s (assumption, between RotorPy's
+#: Crazyflie 0.072 s and its Hummingbird 0.005 s), rotor drag k_d = k_z = 1.0e-4 kg/rad and
+#: c_D = 0 (assumptions: k_d scaled from the Crazyflie's by the hover thrust per rotor
+#: speed). Treat it as representative, not as the vehicle's identified numbers.
+PLANT_PRESETS: dict[str, dict[str, Any]] = {
+    "crazyflie": {
+        "configuration": "x",
+        "thrust_coefficient": 2.3e-8,
+        "torque_coefficient": 7.8e-10,
+        "rotor_directions": (1, -1, 1, -1),
+        "rotor_speed_min": 0.0,
+        "rotor_speed_max": 2500.0,
+        "motor_time_constant": 0.072,
+        "rotor_drag": (10.2506e-7, 10.2506e-7, 7.553e-7),
+        "parasitic_drag": (0.0, 0.0, 0.0),
+    },
+    "ardrone2": {
+        "configuration": "x",
+        "thrust_coefficient": 2.0 * 0.42 * 9.81 / (4.0 * 500.0**2),
+        "torque_coefficient": 0.25 * 0.1785 / math.sqrt(2.0) * 2.0 * 0.42 * 9.81 / (4.0 * 500.0**2),
+        "rotor_directions": (1, -1, 1, -1),
+        "rotor_speed_min": 0.0,
+        "rotor_speed_max": 500.0,
+        "motor_time_constant": 0.05,
+        "rotor_drag": (1.0e-4, 1.0e-4, 1.0e-4),
+        "parasitic_drag": (0.0, 0.0, 0.0),
+    },
+}
+
+
+def rotor_positions(configuration: str, arm_length: float) -> np.ndarray:
+    """Rotor hub positions in the body frame (x forward, y left, z up), m.
+
+    Parameters
+    ----------
+    configuration : {"x", "+"}
+        ``"x"``: rotors at 45 degrees between the body axes, in RotorPy's order (front left,
+        front right... as ``crazyflie_params.py`` l. 31-34: (+,+), (+,-), (-,-), (-,+));
+        ``"+"``: rotors on the body axes, +x, -y, -x, +y (the same turning order).
+    arm_length : float
+        Distance from the centre of mass to each rotor axis, m.
+
+    Returns
+    -------
+    ndarray, shape (4, 3)
+        r_i, m.
+    """
+    d = float(arm_length)
+    if configuration == "x":
+        c = d * 0.70710678118  # the digits of crazyflie_params.py l. 31-34
+        return np.array([[c, c, 0.0], [c, -c, 0.0], [-c, -c, 0.0], [-c, c, 0.0]])
+    if configuration == "+":
+        return np.array([[d, 0.0, 0.0], [0.0, -d, 0.0], [-d, 0.0, 0.0], [0.0, d, 0.0]])
+    raise ParameterError(f"configuration = {configuration!r} is unknown; use 'x' or '+'", field="configuration", value=configuration)
+
+
+def mixer_matrix(rotor_pos: np.ndarray, rotor_dir: np.ndarray, k_eta: Any, k_m: Any) -> np.ndarray:
+    """The allocation u = A w^2 from squared rotor speeds to thrust and body torques.
+
+    RotorPy's ``f_to_TM`` (multirotor.py l. 172) with the thrust coefficient folded in:
+    rows ``k_eta,i``, ``(r_i x e3)_x k_eta,i = r_y,i k_eta,i``, ``-r_x,i k_eta,i`` and
+    ``dir_i k_m,i``.
+
+    Parameters
+    ----------
+    rotor_pos : ndarray, shape (4, 3)
+        Rotor positions, m.
+    rotor_dir : ndarray, shape (4,)
+        Turning directions (+1 or -1): the sign of each rotor's yaw torque.
+    k_eta, k_m : float or ndarray, shape (4,)
+        Thrust (N/(rad/s)^2) and yaw-torque (N m/(rad/s)^2) coefficients.
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        A, in N/(rad/s)^2 (first row) and N m/(rad/s)^2.
+    """
+    r = np.asarray(rotor_pos, dtype=float)
+    ke = np.broadcast_to(np.asarray(k_eta, dtype=float), (4,))
+    km = np.broadcast_to(np.asarray(k_m, dtype=float), (4,))
+    return np.stack([ke, r[:, 1] * ke, -r[:, 0] * ke, np.asarray(rotor_dir, dtype=float) * km])
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RotorPlant:
+    """One agent's rotor plant (validated numbers, SI units).
+
+    Parameters
+    ----------
+    body : QuadrotorParams
+        The plant's true rigid body (mass, inertia, gravity): the nominal vehicle times the
+        mismatch factors.
+    rotor_pos : ndarray, shape (4, 3)
+        Rotor positions in the body frame, m.
+    rotor_dir : ndarray, shape (4,)
+        Turning directions, +1 / -1.
+    k_eta, k_m : ndarray, shape (4,)
+        The plant's per-rotor thrust (N/(rad/s)^2) and yaw-torque (N m/(rad/s)^2) coefficients.
+    mixer_inverse : ndarray, shape (4, 4)
+        A_nom^-1 of the onboard mixer (nominal coefficients): w_c^2 = A_nom^-1 u.
+    speed_min, speed_max : float
+        Rotor speed limits, rad/s (``speed_max`` may be inf: no limit).
+    tau_m : float
+        Motor time constant, s (0: the rotors follow the command at once).
+    rotor_drag : ndarray, shape (3,)
+        [k_d, k_d, k_z] of RotorPy's rotor drag, kg/rad (N per (rad/s) per (m/s)).
+    parasitic_drag : ndarray, shape (3,)
+        [c_Dx, c_Dy, c_Dz], N/(m/s)^2.
+    """
+
+    body: QuadrotorParams
+    rotor_pos: Any
+    rotor_dir: Any
+    k_eta: Any
+    k_m: Any
+    mixer_inverse: Any
+    speed_min: float = 0.0
+    speed_max: float = math.inf
+    tau_m: float = 0.0
+    rotor_drag: Any = (0.0, 0.0, 0.0)
+    parasitic_drag: Any = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        for name, shape in (("rotor_pos", (4, 3)), ("rotor_dir", (4,)), ("k_eta", (4,)), ("k_m", (4,)), ("mixer_inverse", (4, 4))):
+            a = np.array(getattr(self, name), dtype=float)
+            if a.shape != shape or not np.all(np.isfinite(a)):
+                raise ParameterError(f"{name} must be finite with shape {shape}", field=name, value=getattr(self, name))
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        for name in ("rotor_drag", "parasitic_drag"):
+            a = np.array(getattr(self, name), dtype=float).reshape(3)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        if not (0.0 <= self.speed_min < self.speed_max):
+            raise ParameterError(
+                f"rotor speed limits [{self.speed_min}, {self.speed_max}] rad/s need 0 <= min < max", field="rotor_speed_min", value=self.speed_min
+            )
+
+    @classmethod
+    def ideal(cls, vehicle: QuadrotorParams, configuration: str = "x", k_eta: float = 1e-5, k_m: float = 1e-7) -> "RotorPlant":
+        """A rotor plant that equals eq. (3): no lag, no limits, no drag, no mismatch.
+
+        Parameters
+        ----------
+        vehicle : QuadrotorParams
+            The rigid body (nominal = true).
+        configuration : {"x", "+"}
+            Rotor layout (:func:`rotor_positions` with the vehicle's arm length).
+        k_eta, k_m : float
+            Thrust (N/(rad/s)^2) and yaw-torque (N m/(rad/s)^2) coefficients.
+
+        Returns
+        -------
+        RotorPlant
+        """
+        pos = rotor_positions(configuration, vehicle.arm_length)
+        dirs = np.array([1.0, -1.0, 1.0, -1.0])
+        A = mixer_matrix(pos, dirs, k_eta, k_m)
+        return cls(vehicle, pos, dirs, np.full(4, k_eta), np.full(4, k_m), np.linalg.inv(A))
+
+    def mixer(self) -> np.ndarray:
+        """The plant's own allocation u = A w^2 (its true coefficients).
+
+        Returns
+        -------
+        ndarray, shape (4, 4)
+            :func:`mixer_matrix` of the plant's rotor positions, directions and coefficients.
+        """
+        return mixer_matrix(self.rotor_pos, self.rotor_dir, self.k_eta, self.k_m)
+
+
+def rotor_speed_command(u: np.ndarray, plant: RotorPlant) -> tuple[np.ndarray, np.ndarray]:
+    """The mixer: commanded rotor speeds from the controller's input, saturated per rotor.
+
+    Parameters
+    ----------
+    u : ndarray, shape (..., 4)
+        [F_T (N), tau_phi, tau_theta, tau_psi (N m)].
+    plant : RotorPlant
+        Its ``mixer_inverse`` (nominal) and speed limits.
+
+    Returns
+    -------
+    w_c : ndarray, shape (..., 4)
+        sqrt(clip(A_nom^-1 u, w_min^2, w_max^2)), rad/s.
+    saturated : ndarray of bool, shape (...)
+        True where any rotor's command was clipped.
+    """
+    w2 = np.einsum("ij,...j->...i", plant.mixer_inverse, np.asarray(u, dtype=float))
+    lo, hi = plant.speed_min**2, plant.speed_max**2
+    sat = np.any((w2 < lo) | (w2 > hi), axis=-1)
+    return np.sqrt(np.clip(w2, lo, hi)), sat
+
+
+def plant_wrench(x: np.ndarray, w: np.ndarray, plant: RotorPlant, wind: Any = (0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """Body-frame force and moment of the rotors and the air (RotorPy's ``compute_body_wrench``).
+
+    Parameters
+    ----------
+    x : ndarray, shape (12,)
+        Rigid-body state (:mod:`flatform.vehicle` order).
+    w : ndarray, shape (4,)
+        Rotor speeds, rad/s.
+    plant : RotorPlant
+        Coefficients and geometry.
+    wind : array_like, shape (3,)
+        World-frame wind velocity, m/s.
+
+    Returns
+    -------
+    F_b : ndarray, shape (3,)
+        Total force in the body frame, N (thrust + rotor drag + parasitic drag).
+    M_b : ndarray, shape (3,)
+        Total moment about the centre of mass in the body frame, N m.
+    """
+    x = np.asarray(x, dtype=float)
+    w = np.asarray(w, dtype=float)
+    R = rotation_matrix(x[ANG])
+    om = euler_rate_matrix(x[ANG]) @ x[RATE]
+    vb = R.T @ (x[VEL] - np.asarray(wind, dtype=float))  # multirotor.py l. 290
+    local = vb[None, :] + np.cross(om[None, :], plant.rotor_pos)  # l. 338
+    T = np.zeros((4, 3))
+    T[:, 2] = plant.k_eta * w**2  # l. 341
+    H = -w[:, None] * (plant.rotor_drag[None, :] * local)  # l. 348
+    D = -math.sqrt(float(vb @ vb)) * plant.parasitic_drag * vb  # l. 346
+    F = T.sum(axis=0) + H.sum(axis=0) + D  # l. 365
+    M = np.cross(plant.rotor_pos, T + H).sum(axis=0)  # l. 361
+    M[2] += float(np.sum(plant.rotor_dir * plant.k_m * w**2))  # l. 362
+    return F, M
+
+
+def plant_dynamics(t: float, s: np.ndarray, w_cmd: np.ndarray, plant: RotorPlant, wind: Any = (0.0, 0.0, 0.0)) -> np.ndarray:
+    """Right-hand side of the rotor plant, s = [x (12), w (4)].
+
+    Parameters
+    ----------
+    t : float
+        Time, s (unused: time invariant; kept for the (t, x, u, params) order).
+    s : ndarray, shape (16,)
+        Rigid-body state and rotor speeds (rad/s).
+    w_cmd : ndarray, shape (4,)
+        Commanded (already saturated) rotor speeds, rad/s (:func:`rotor_speed_command`).
+    plant : RotorPlant
+        The plant.
+    wind : array_like, shape (3,)
+        World-frame wind velocity, m/s (held over the step).
+
+    Returns
+    -------
+    ndarray, shape (16,)
+        ds/dt. With ``tau_m = 0`` the rotor speeds are w_cmd (their derivative is 0 and
+        the wrench uses w_cmd).
+    """
+    s = np.asarray(s, dtype=float)
+    x = s[:12]
+    lag = plant.tau_m > 0.0
+    w = s[12:16] if lag else np.asarray(w_cmd, dtype=float)
+    F, M = plant_wrench(x, w, plant, wind)
+    m, g, J = plant.body.mass, plant.body.gravity, plant.body.inertia
+    ang, rate = x[ANG], x[RATE]
+    R = rotation_matrix(ang)
+    out = np.empty(16)
+    out[POS] = x[VEL]
+    out[VEL] = R @ F / m - np.array([0.0, 0.0, g])  # eq. (3) with the full body force
+    out[ANG] = rate
+    T = euler_rate_matrix(ang)
+    om = T @ rate
+    omd = (M - np.cross(om, om * J)) / J  # eq. (3)
+    out[RATE] = np.linalg.solve(T, omd - euler_rate_matrix_dot(ang, rate) @ rate)
+    out[12:16] = (np.asarray(w_cmd, dtype=float) - s[12:16]) / plant.tau_m if lag else 0.0  # multirotor.py l. 281
+    return out
+
+
+def hover_rotor_speeds(plant: RotorPlant, u: Any) -> np.ndarray:
+    """The (saturated) rotor speeds the mixer commands for a held input u.
+
+    Parameters
+    ----------
+    plant : RotorPlant
+        The plant (its nominal mixer and speed limits).
+    u : array_like, shape (4,)
+        Input [F_T (N), tau_phi, tau_theta, tau_psi (N m)], e.g. the controller's hover
+        input [m_nom g, 0, 0, 0].
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        Rotor speeds, rad/s.
+    """
+    return rotor_speed_command(np.asarray(u, dtype=float), plant)[0]
