@@ -72,7 +72,6 @@ from ..control.geometric import GeometricGains
 from ..errors import FlatformError
 from ..vehicle import QuadrotorParams
 from .build import VEHICLE_FIELDS, BuiltScenario, build_scenario
-from .plant_model import PlantModel, check_plant
 from .paths import (
     FieldError,
     check_agent_id,
@@ -85,6 +84,7 @@ from .paths import (
     require,
     set_path,
 )
+from .plant_model import PlantModel, check_plant
 
 __all__ = [
     "Scenario",
