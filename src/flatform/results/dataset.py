@@ -93,6 +93,7 @@ METADATA: dict[str, tuple[str, str]] = {
     "formation_error": ("m", "formation error X_i - r - d_i0 (eq. 28)"),
     "offsets": ("m", "formation offset d_i0"),
     "t_end": ("s", "end time of the run's data"),
+    "rotor_saturation_fraction": ("1", "fraction of control periods with a clipped rotor speed command (plant.kind = 'rotors')"),
     "reference_csv": ("1", "UTF-8 text of the CSV reference file(s) read by the run, concatenated (attribute files)"),
 }
 
@@ -140,6 +141,7 @@ def snapshot(sim: Any, batch: bool | None = None) -> SimpleNamespace:
         dt=sim.dt,
         dt_ctrl=sim.dt_ctrl,
         batch=bool(batch),
+        rotor_saturation=getattr(sim, "rotor_saturation", None),  # (R, n) or None (issue 14: the rotor plant)
     )
 
 
@@ -214,6 +216,9 @@ def build_dataset(
         data_vars["feedforward"] = (("run", "time", "agent", "ff_order", "axis"), split(FF))
     if Z is not None:
         data_vars["estimate"] = (("run", "time", "agent", "axis", "est_order"), split(Z))
+    sat = getattr(sim, "rotor_saturation", None)
+    if sat is not None:  # the rotor plant: fraction of control periods with a clipped rotor command
+        data_vars["rotor_saturation_fraction"] = (("run", "agent"), np.asarray(sat, dtype=float))
     csv = csv_copies([b.reference for b in sim.built])
     if csv is not None:
         data_vars[CSV_VARIABLE] = csv

@@ -225,6 +225,9 @@ def compute_metrics(ds: xr.Dataset, settle_time: float | None = None, reference:
       1 cm) for the rest of the run, s;
       None if it never does or the run did not complete (:func:`formation_settle_time`);
     - ``max_tilt_deg``; ``saturation_fraction`` (samples with any input at a limit);
+    - ``rotor_saturation_fraction`` (mean over agents; ``_max``, and per agent): with
+      ``plant.kind = "rotors"``, the fraction of control periods whose rotor speed command
+      was clipped to the rotor speed limits;
     - ``feedforward_source`` and ``law`` (:func:`feedforward_source`);
     - ``exit_status``, ``exit_reason``, ``t_end_s``.
     """
@@ -312,6 +315,10 @@ def compute_metrics(ds: xr.Dataset, settle_time: float | None = None, reference:
         if qmax and qmax[i] is not None:
             sat[:, i] |= np.any(np.abs(U[:, i, 1:]) >= np.asarray(qmax[i]) * (1 - 1e-9), axis=-1)
     out["saturation_fraction"] = float(np.mean(sat[valid])) if np.any(valid) else math.nan
+    rsat = ds["rotor_saturation_fraction"].values if "rotor_saturation_fraction" in ds.variables else None  # the rotor plant (issue 14)
+    if rsat is not None:
+        out["rotor_saturation_fraction"] = float(np.mean(rsat))
+        out["rotor_saturation_fraction_max"] = float(np.max(rsat))
     out.update(feedforward_source(sc, n, json.loads(ds.attrs.get("leaders", "[]"))))
     # what each agent sends (feedforward.mode = "distributed-reference": its estimate once per period)
     msgs = estimator_messages(sc, n, edges)
@@ -327,6 +334,8 @@ def compute_metrics(ds: xr.Dataset, settle_time: float | None = None, reference:
             "max_tilt_deg": max_abs(tilt[valid, i]),
             "lag_s": lags[i] if lags else math.nan,
         }
+        if rsat is not None:
+            out["per_agent"][str(i)]["rotor_saturation_fraction"] = float(rsat[i])
         if msgs is not None:
             out["per_agent"][str(i)]["messages_per_s"] = msgs["messages_per_s_per_agent"]
             out["per_agent"][str(i)]["bytes_per_s"] = msgs["bytes_per_s_per_agent"]

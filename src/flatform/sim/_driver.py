@@ -54,6 +54,7 @@ from ..agent import (
 from ._cache import KERNEL_MODULES, flush_if_dependencies_changed, named_copy
 from ._layout import CTRL_CHUNK, NROW, NUMBA_CACHE, NUMBA_OPTS, R_X, STATUS_RUNNING, W
 from ._physics import check_agent, gather_block, lanes, rk4_block, rk4_scalar, true_derivs
+from ._plant import rk4_plant
 
 
 def _advance_impl(
@@ -89,6 +90,10 @@ def _advance_impl(
     FAIL,
     scalar_physics,
     FROZEN,
+    XR,
+    PL,
+    WIND,
+    SAT,
 ):
     """Advance the team by ``n_steps`` control periods starting at global control step k0.
 
@@ -110,6 +115,12 @@ def _advance_impl(
     ``XI`` (n, n_axes, n_o): the estimators' memories; ``RING`` (max_delay + 1, n, n_axes,
     n_o): their messages of the last periods; ``SRC`` (nnz,): message sources; ``PHI``
     (runs, max_delay + 1, n_o, n_o): Phi powers per run (sizes 0 without the estimator).
+
+    Rotor plant (``plant.kind = "rotors"``, :mod:`flatform.sim._plant`): ``PL`` (n, NPL)
+    its parameter rows (0 rows: the ideal plant of eq. 3, the team-wide choice), ``XR``
+    (n, 4) rotor speeds (rad/s, plant states), ``WIND`` (n_steps or 0, n, 3) the world-frame
+    wind at the start of each period of this call (0 rows: no wind), ``SAT`` (n,) control
+    periods with a clipped rotor command, counted.
     """
     n = X.shape[0]
     use_noise = NOISE.shape[0] > 0
@@ -247,7 +258,12 @@ def _advance_impl(
                                 REC_Z[r, i, a, o] = ZREC[i, a, o]
             n_rec += 1
         # physics, zero-order hold
-        if scalar_physics:
+        if PL.shape[0] > 0:  # ---- the rotor plant (issue 14): a team-wide choice, sim/_plant.py ----
+            for i in nb.prange(n):
+                if FROZEN[i] == 0:
+                    rk4_plant(X, XR, U, PL, WIND, step, i, dt, nsub, SAT)
+                    check_agent(X, i, tilt_cos_min, FAIL)
+        elif scalar_physics:
             for i in nb.prange(n):
                 if FROZEN[i] == 0:
                     rk4_scalar(X, U, i, P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub)

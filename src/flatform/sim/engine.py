@@ -27,6 +27,7 @@ from ..results import ExitStatus, Result
 from ..scenario import BuiltScenario, Scenario
 from . import _driver
 from ._layout import LANE_QUANTUM, STATUS_DIVERGED_NONFINITE, STATUS_RUNNING
+from ._plant import plant_arrays, wind_chunk
 from .numpy_backend import run_numpy, true_position_derivatives
 from .setup import noise_std, team_arrays
 
@@ -121,6 +122,12 @@ class Simulator:
         self.n_steps = sim.n_steps
         self.n_agents = s0.team.n_agents
         self.n_runs = len(scs)
+        #: per run an object with ``samples(k0, n_steps) -> (n_steps, n_agents, 3)`` world-frame wind
+        #: (m/s, at the start of each control period; ``flatform.wind.WindField``), or None: no wind.
+        #: Only the rotor plant's drag feels it.
+        self.wind: list | None = None
+        #: after a run: the fraction of control periods with a clipped rotor command, (n_runs, n_agents); None for the ideal plant
+        self.rotor_saturation: np.ndarray | None = None
 
     def run(self) -> Result:
         """Run the simulation.
@@ -182,6 +189,7 @@ class Simulator:
         U = np.zeros((N, 4))
         U[:, 0] = P[:, A.P_M] * P[:, A.P_G]
         Z = np.zeros((N, 3, 5))
+        XR, PL, SAT = plant_arrays(self.built, U)  # the rotor plant (issue 14); no PL rows: the ideal plant
         # the distributed reference estimator's memories and the ring buffer of its messages
         XI = np.zeros((N,) + tuple(team.est_shape))
         RING = np.zeros((team.max_delay + 1, N) + tuple(team.est_shape))
@@ -255,6 +263,7 @@ class Simulator:
                     NOISE = np.concatenate([rngs[r].standard_normal((m, n, 12)) * std[r] for r in range(R)], axis=1)
                 else:
                     NOISE = np.zeros((0, N, 12))
+                WIND = wind_chunk(self.wind if PL.shape[0] else None, k, m, n)
                 off = 0  # steps of this chunk done (a failure returns early; the rest of its noise is kept)
                 while off < m:
                     code, done, nrec = _jit.call_healing(
@@ -291,6 +300,10 @@ class Simulator:
                         FAIL,
                         n < LANE_QUANTUM,
                         FROZEN,
+                        XR,
+                        PL,
+                        WIND[off:] if WIND.shape[0] else WIND,
+                        SAT,
                     )
                     written += nrec
                     k += done
@@ -340,6 +353,9 @@ class Simulator:
             X[FROZEN != 0] = np.nan
             U[FROZEN != 0] = np.nan
         t_end = k * self.dt_ctrl
+        if PL.shape[0]:  # control periods integrated per run (a frozen run stopped counting at its end)
+            periods = np.maximum(np.round(np.asarray(run_t_end if R > 1 else [t_end]) / self.dt_ctrl), 1.0)
+            self.rotor_saturation = SAT.reshape(R, n) / periods[:, None]
         if stream_to is not None:
             # the final state sample (its input row is the last applied input)
             if flushed == 0 or (flushed - 1) * rec_every * self.dt_ctrl != t_end:
