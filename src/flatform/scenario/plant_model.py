@@ -128,7 +128,7 @@ class PlantModel(BaseModel):
         if v is not None:
             for k, d in enumerate(v):
                 if d not in (1, -1):
-                    raise FieldError(f"[{k}]", "must be +1 or -1 (the rotor's turning direction)", d)
+                    raise FieldError("", f"entry {k} must be +1 or -1 (the rotor's turning direction)", list(v))
             if sum(v) != 0:
                 raise FieldError("", "needs two rotors turning each way (sum 0), or the yaw torque cannot be balanced", list(v))
         return v
@@ -201,6 +201,8 @@ class PlantModel(BaseModel):
             name=f"{vehicle.name} plant",
         )
         wmax = float(b["rotor_speed_max"])
+        if float(b["rotor_speed_min"]) >= wmax:
+            raise FieldError("rotor_speed_min", f"must be below rotor_speed_max = {wmax:g} rad/s", b["rotor_speed_min"])
         w_hover = math.sqrt(vehicle.mass * vehicle.gravity / (4.0 * ke))
         if w_hover >= wmax:
             raise FieldError(

@@ -48,7 +48,14 @@ DEPENDENCIES = (
     "sim/_driver.py",
 )
 #: the modules whose cached dispatchers are flushed together
-KERNEL_MODULES = ("flatform.sim._driver", "flatform.sim._physics", "flatform.sim._plant", "flatform.sim._sincos", "flatform.agent", "flatform.estimation.consensus")
+KERNEL_MODULES = (
+    "flatform.sim._driver",
+    "flatform.sim._physics",
+    "flatform.sim._plant",
+    "flatform.sim._sincos",
+    "flatform.agent",
+    "flatform.estimation.consensus",
+)
 STAMP_NAME = "flatform-kernels-dependencies.sha256"
 
 

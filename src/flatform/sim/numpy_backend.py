@@ -21,6 +21,7 @@ from .. import agent as A
 from .._progress import Progress
 from ..control.base import Guidance
 from ..results import ExitStatus, Result
+from ..plant import RotorPlant, plant_dynamics, rotor_speed_command
 from ..vehicle import QuadrotorParams, body_rates, quadrotor_dynamics, rotation_matrix
 from .setup import noise_std, team_arrays
 
@@ -85,6 +86,15 @@ def _rk4(x: np.ndarray, u: np.ndarray, params: Any, dt: float) -> np.ndarray:
     return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+def _rk4_plant(s: np.ndarray, w_cmd: np.ndarray, plant: RotorPlant, wind: np.ndarray, dt: float) -> np.ndarray:
+    """One classic RK4 step of the rotor plant (flatform.plant.plant_dynamics), command and wind held."""
+    k1 = plant_dynamics(0.0, s, w_cmd, plant, wind)
+    k2 = plant_dynamics(0.0, s + 0.5 * dt * k1, w_cmd, plant, wind)
+    k3 = plant_dynamics(0.0, s + 0.5 * dt * k2, w_cmd, plant, wind)
+    k4 = plant_dynamics(0.0, s + dt * k3, w_cmd, plant, wind)
+    return s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
 def run_numpy(sim: Any) -> Result:
     """Run a :class:`~flatform.sim.engine.Simulator` of one scenario on the numpy backend.
 
@@ -135,6 +145,11 @@ def run_numpy(sim: Any) -> Result:
     tilt_cos = math.cos(math.radians(sc.sim.tilt_limit_deg))
     # one vehicle for all: batched dynamics; otherwise agent by agent (decided once, not per step)
     rk4_params = params[0] if all(p == params[0] for p in params) else params
+    # the rotor plant (issue 14): rotor speeds start at the mixer's command for the initial input
+    plants = b.plants
+    if plants is not None:
+        xr = np.stack([rotor_speed_command(u[i], plants[i])[0] for i in range(n)])
+        sat_count = np.zeros(n)
     recs: dict[str, list[np.ndarray]] = {"x": [], "u": [], "gp": [], "ff": [], "z": []}
     times: list[float] = []
     status, reason = ExitStatus.COMPLETED, ""
@@ -184,8 +199,19 @@ def run_numpy(sim: Any) -> Result:
                 recs["gp"].append(gp.copy())
                 recs["ff"].append(ff.copy())
                 recs["z"].append(zrec.copy())
-            for _ in range(sim.n_sub):
-                x = _rk4(x, u, rk4_params, sim.dt)
+            if plants is None:
+                for _ in range(sim.n_sub):
+                    x = _rk4(x, u, rk4_params, sim.dt)
+            else:
+                wind = np.asarray(sim.wind[0].samples(k, 1), dtype=float).reshape(n, 3) if getattr(sim, "wind", None) else np.zeros((n, 3))
+                for i in range(n):
+                    wc, sat = rotor_speed_command(u[i], plants[i])
+                    sat_count[i] += sat
+                    si = np.concatenate([x[i], xr[i]])
+                    for _ in range(sim.n_sub):
+                        si = _rk4_plant(si, wc, plants[i], wind[i], sim.dt)
+                    x[i] = si[:12]
+                    xr[i] = si[12:] if plants[i].tau_m > 0 else wc
             if not np.all(np.isfinite(x)):
                 status, reason = ExitStatus.DIVERGED, f"non-finite state at t = {(k + 1) * sim.dt_ctrl:.3f} s"
                 break
@@ -199,6 +225,8 @@ def run_numpy(sim: Any) -> Result:
         bar.close()
     wall = _time.perf_counter() - t_wall
     k_end = k + 1
+    if plants is not None:
+        sim.rotor_saturation = (sat_count / max(k_end, 1))[None, :]
     if not times or times[-1] != k_end * sim.dt_ctrl:
         times.append(k_end * sim.dt_ctrl)
         recs["x"].append(x.copy())

@@ -1,0 +1,343 @@
+"""The rotor plant (issue 14, plant realism): mixer, motors, drag, mismatch, saturation, both backends.
+
+Independent routes: eq. (3) of flatform.vehicle (the plant with tau_m = 0 and no limits),
+the analytic first-order step response, a hand computation of RotorPy's drag, RotorPy's own
+``Multirotor._s_dot_fn`` (when importable), and the numpy backend against the kernel.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from flatform import QuadrotorParams, Scenario, ScenarioError, quadrotor_dynamics, simulate
+from flatform.plant import PLANT_PRESETS, RotorPlant, mixer_matrix, plant_dynamics, plant_wrench, rotor_positions, rotor_speed_command
+from flatform.sim._plant import plant_rhs_py, plant_rows, rk4_plant_py
+from flatform.vehicle import euler_rate_matrix, euler_rate_matrix_dot
+
+CF = QuadrotorParams.preset("crazyflie")
+AR = QuadrotorParams.preset("ardrone2")
+
+
+def _random_states(rng, n):
+    x = rng.normal(size=(n, 12)) * 0.4
+    x[:, 7] = np.clip(x[:, 7], -1.0, 1.0)  # away from the Euler singularity
+    return x
+
+
+def _plant(**kw):
+    """The crazyflie rotor plant of the scenario section, with fields overridden."""
+    sc = Scenario().with_overrides({"team.vehicle.preset": "crazyflie", "plant.kind": "rotors", **{f"plant.{k}": v for k, v in kw.items()}})
+    return sc.build().plants[0]
+
+
+# --------------------------------------------------------------------------------------
+# mixer
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("config", ["x", "+"])
+def test_mixer_round_trip(config):
+    """u -> rotor speeds -> u through the plant's own allocation: the identity (no limits)."""
+    pos = rotor_positions(config, 0.1785)
+    dirs = np.array([1.0, -1.0, 1.0, -1.0])
+    p = RotorPlant(AR, pos, dirs, np.full(4, 8e-6), np.full(4, 2e-7), np.linalg.inv(mixer_matrix(pos, dirs, 8e-6, 2e-7)))
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        u = np.array([AR.weight, 0.0, 0.0, 0.0]) + rng.normal(size=4) * np.array([0.5, 0.01, 0.01, 0.002])
+        w, sat = rotor_speed_command(u, p)
+        assert not sat
+        np.testing.assert_allclose(p.mixer() @ w**2, u, rtol=0, atol=1e-12 * AR.weight)
+
+
+def test_mixer_matches_rotorpy_allocation_and_hover_speed():
+    """RotorPy's f_to_TM (multirotor.py l. 172) times k_eta; hover at 1788.55 rad/s."""
+    p = _plant(rotor_speed_max=math.inf)
+    k = 7.8e-10 / 2.3e-8
+    r = rotor_positions("x", 0.043)
+    f_to_TM = np.vstack([np.ones(4), np.cross(r, [0, 0, 1])[:, 0:2].T, k * np.array([1, -1, 1, -1])])
+    np.testing.assert_allclose(mixer_matrix(r, [1, -1, 1, -1], 2.3e-8, 7.8e-10), f_to_TM * 2.3e-8, rtol=1e-15, atol=0)
+    w, _ = rotor_speed_command(np.array([CF.weight, 0, 0, 0]), p)
+    np.testing.assert_allclose(w, math.sqrt(0.03 * 9.81 / (4 * 2.3e-8)), rtol=1e-14)
+    np.testing.assert_allclose(w, 1788.53, atol=0.05)  # RotorPy's default initial rotor speeds (multirotor.py l. 95)
+
+
+def test_rotor_saturation_clips_and_flags():
+    p = _plant()  # 0 .. 2500 rad/s
+    w, sat = rotor_speed_command(np.array([CF.weight, 0, 0, 0.02]), p)  # more yaw torque than 2 k_m w_max^2 = 9.75e-3 N m
+    assert sat and w.max() == 2500.0 and w.min() == 0.0
+    w, sat = rotor_speed_command(np.array([CF.weight, 0, 0, 0]), p)
+    assert not sat
+
+
+# --------------------------------------------------------------------------------------
+# the plant's equations
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("vehicle", [AR, CF])
+def test_plant_without_lag_limits_drag_is_eq3(vehicle):
+    """tau_m = 0, no limits, no drag, no mismatch: the rotor plant is eq. (3) (numpy and compiled)."""
+    p = RotorPlant.ideal(vehicle)
+    PL = plant_rows([p])[0]
+    rng = np.random.default_rng(7)
+    for x in _random_states(rng, 30):
+        u = np.array([vehicle.weight, 0, 0, 0]) * (1 + 0.2 * rng.normal()) + np.r_[0, rng.normal(size=3) * 1e-3 * vehicle.weight * vehicle.arm_length]
+        w, sat = rotor_speed_command(u, p)
+        assert not sat
+        s = np.concatenate([x, w])
+        ref = quadrotor_dynamics(0.0, x, u, vehicle)
+        scale = np.abs(ref).max() + 1.0
+        np.testing.assert_allclose(plant_dynamics(0.0, s, w, p)[:12], ref, atol=1e-12 * scale, rtol=0)
+        np.testing.assert_allclose(plant_rhs_py(s, w, PL, np.zeros(3))[:12], ref, atol=1e-12 * scale, rtol=0)
+
+
+def test_compiled_rhs_matches_numpy_with_everything_on():
+    p = _plant(parasitic_drag=[0.01, 0.02, 0.03], thrust_factor=1.1, rotor_thrust_factors=[1.0, 0.9, 1.05, 1.0], mass_factor=1.2)
+    PL = plant_rows([p])[0]
+    rng = np.random.default_rng(11)
+    for x in _random_states(rng, 20):
+        s = np.concatenate([x, 1500 + 300 * rng.random(4)])
+        wc = 1500 + 300 * rng.random(4)
+        wind = rng.normal(size=3)
+        a = plant_dynamics(0.0, s, wc, p, wind)
+        np.testing.assert_allclose(plant_rhs_py(s, wc, PL, wind), a, rtol=1e-12, atol=1e-12 * np.abs(a).max())
+
+
+def test_motor_step_response_is_first_order():
+    """w(t) = w_c + (w_0 - w_c) exp(-t / tau_m) (RotorPy multirotor.py l. 281), RK4 at 1 ms."""
+    p = _plant()
+    tau = p.tau_m
+    assert tau == 0.072  # crazyflie_params.py l. 56
+    PL = plant_rows([p])[0]
+    w0 = 1788.53
+    s = np.concatenate([np.zeros(12), np.full(4, w0)])
+    u = np.array([1.3 * CF.weight, 0, 0, 0])
+    wc, _ = rotor_speed_command(u, p)
+    t = 0.0
+    for _ in range(10):  # 10 control periods of 20 ms
+        s, nsat = rk4_plant_py(s, u, PL, np.zeros(3), 0.001, 20)
+        t += 0.02
+        want = wc + (w0 - wc) * math.exp(-t / tau)
+        np.testing.assert_allclose(s[12:], want, rtol=1e-9)
+        assert nsat == 0
+    # and the thrust it gives lags the command: z acceleration below the commanded one
+    assert s[5] > 0
+
+
+def test_drag_force_by_hand():
+    """RotorPy's rotor drag H_i = -w_i diag(k_d, k_d, k_z)(v_b + Omega x r_i) and parasitic drag -|v_b| C v_b."""
+    cd = np.array([0.01, 0.02, 0.03])
+    p = _plant(parasitic_drag=cd.tolist())
+    x = np.zeros(12)
+    x[3:6] = [1.0, -0.5, 0.2]
+    x[8] = 0.3  # yaw: the body frame is rotated
+    wind = np.array([0.5, 0.5, 0.0])
+    w = np.array([1700.0, 1800.0, 1750.0, 1850.0])
+    F, M = plant_wrench(x, w, p, wind)
+    c, s_ = math.cos(0.3), math.sin(0.3)
+    air = x[3:6] - wind
+    vb = np.array([c * air[0] + s_ * air[1], -s_ * air[0] + c * air[1], air[2]])  # Rz(psi)^T
+    kd = np.array([10.2506e-7, 10.2506e-7, 7.553e-7])
+    H = -w.sum() * kd * vb  # Omega = 0: every hub sees v_b
+    D = -np.linalg.norm(vb) * cd * vb
+    T = 2.3e-8 * np.sum(w**2)
+    np.testing.assert_allclose(F, H + D + [0, 0, T], rtol=1e-13)
+    r = rotor_positions("x", 0.043)
+    Mz = np.sum(np.array([1, -1, 1, -1]) * 7.8e-10 * w**2) + np.sum(r[:, 0] * (-w * kd[1] * vb[1]) - r[:, 1] * (-w * kd[0] * vb[0]))
+    np.testing.assert_allclose(M[2], Mz, rtol=1e-12)
+
+
+def test_mismatch_factors_reach_the_plant_only():
+    p = _plant(mass_factor=1.2, inertia_factor=0.8, thrust_factor=1.1)
+    assert p.body.mass == pytest.approx(1.2 * CF.mass, rel=1e-15)
+    np.testing.assert_allclose(p.body.inertia, 0.8 * np.asarray(CF.inertia), rtol=1e-15)
+    np.testing.assert_allclose(p.k_eta, 1.1 * 2.3e-8, rtol=1e-15)
+    # the mixer is nominal: the hover input commands the nominal hover speed
+    w, _ = rotor_speed_command(np.array([CF.weight, 0, 0, 0]), p)
+    np.testing.assert_allclose(w, math.sqrt(CF.weight / (4 * 2.3e-8)), rtol=1e-14)
+
+
+def test_presets_are_rotorpy_crazyflie_params():
+    """The crazyflie numbers are RotorPy's crazyflie_params (checked against the file when RotorPy is importable)."""
+    c = PLANT_PRESETS["crazyflie"]
+    assert (c["thrust_coefficient"], c["torque_coefficient"], c["rotor_speed_max"], c["motor_time_constant"]) == (2.3e-8, 7.8e-10, 2500.0, 0.072)
+    rp = pytest.importorskip("rotorpy.vehicles.crazyflie_params")
+    q = rp.quad_params
+    assert (q["k_eta"], q["k_m"], q["rotor_speed_min"], q["rotor_speed_max"], q["tau_m"]) == (2.3e-8, 7.8e-10, 0.0, 2500.0, 0.072)
+    assert tuple(c["rotor_drag"]) == (q["k_d"], q["k_d"], q["k_z"])
+    assert tuple(c["parasitic_drag"]) == (q["c_Dx"], q["c_Dy"], q["c_Dz"])
+    assert (q["mass"], q["Ixx"], q["Iyy"], q["Izz"]) == (CF.mass, *CF.inertia)
+    np.testing.assert_allclose(np.array(list(q["rotor_pos"].values())), rotor_positions("x", 0.043), rtol=0, atol=0)
+    assert list(q["rotor_directions"]) == list(c["rotor_directions"])
+
+
+def test_derivative_matches_rotorpy_multirotor():
+    """Rigid body + motors + drag against RotorPy's own Multirotor._s_dot_fn (quaternion form) at random states."""
+    mr = pytest.importorskip("rotorpy.vehicles.multirotor")
+    from rotorpy.vehicles.crazyflie_params import quad_params
+    from scipy.spatial.transform import Rotation
+
+    qp = dict(quad_params, c_Dx=0.01, c_Dy=0.02, c_Dz=0.03)  # parasitic drag on too
+    vehicle = mr.Multirotor(qp, aero=True)
+    p = _plant(parasitic_drag=[0.01, 0.02, 0.03])
+    rng = np.random.default_rng(5)
+    for x in _random_states(rng, 8):
+        w = 1500 + 500 * rng.random(4)
+        wc = 1500 + 500 * rng.random(4)
+        wind = rng.normal(size=3)
+        ang, rate = x[6:9], x[9:12]
+        quat = Rotation.from_euler("ZYX", ang[::-1]).as_quat()  # R = Rz Ry Rx, [i, j, k, w]
+        om = euler_rate_matrix(ang) @ rate
+        s_rp = np.concatenate([x[0:3], x[3:6], quat, om, wind, w])
+        d_rp = vehicle._s_dot_fn(0.0, s_rp, wc)
+        d = plant_dynamics(0.0, np.concatenate([x, w]), wc, p, wind)
+        np.testing.assert_allclose(d[3:6], d_rp[3:6], rtol=1e-10, atol=1e-12)  # acceleration
+        om_dot = euler_rate_matrix(ang) @ d[9:12] + euler_rate_matrix_dot(ang, rate) @ rate
+        np.testing.assert_allclose(om_dot, d_rp[10:13], rtol=1e-9, atol=1e-9 * np.abs(d_rp[10:13]).max())  # body angular acceleration
+        np.testing.assert_allclose(d[12:16], d_rp[16:20], rtol=1e-12)  # motors
+
+
+# --------------------------------------------------------------------------------------
+# runs
+# --------------------------------------------------------------------------------------
+def _short(**over):
+    base = {"sim.duration": 2.0, "team.n_agents": 4}
+    base.update(over)
+    return Scenario().with_overrides(base)
+
+
+def test_ideal_rotor_plant_run_equals_ideal_run():
+    """tau_m = 0, no limits, no drag: a whole closed-loop run equals the ideal plant's to 1e-9."""
+    ideal = simulate(_short())
+    rot = simulate(
+        _short(
+            **{
+                "plant.kind": "rotors",
+                "plant.motor_time_constant": 0.0,
+                "plant.rotor_speed_max": math.inf,
+                "plant.rotor_drag": [0.0, 0.0, 0.0],
+            }
+        )
+    )
+    a, b = ideal.dataset["states"].values, rot.dataset["states"].values
+    assert a.shape == b.shape
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-9)
+
+
+def test_ideal_plant_is_default_and_has_no_rotor_metrics():
+    assert Scenario().plant.kind == "ideal" and Scenario().build().plants is None
+    m = simulate(_short(**{"sim.duration": 0.2})).metrics()
+    assert "rotor_saturation_fraction" not in m
+
+
+def test_backends_agree_with_motors_drag_limits_and_wind():
+    """numba vs numpy with every plant effect on (and a constant wind), 1e-9."""
+
+    class ConstantWind:  # stands in for flatform.wind.WindField (the wind helper's generator)
+        def __init__(self, n, v):
+            self.n, self.v = n, np.asarray(v, dtype=float)
+
+        def samples(self, k0, m):
+            return np.broadcast_to(self.v, (m, self.n, 3)).copy()
+
+    sc = _short(
+        **{
+            "sim.duration": 1.0,
+            "team.vehicle.preset": "crazyflie",
+            "plant.kind": "rotors",
+            "plant.rotor_speed_max": 1900.0,  # tight: saturates
+            "plant.parasitic_drag": [0.01, 0.01, 0.02],
+            "plant.mass_factor": 1.05,
+        }
+    )
+    from flatform.sim import Simulator
+
+    out = {}
+    for backend in ("numba", "numpy"):
+        s = Simulator(sc, backend=backend)
+        s.wind = [ConstantWind(4, [1.0, -0.5, 0.0])]
+        out[backend] = (s.run(), s.rotor_saturation)
+    a, b = out["numba"][0].dataset["states"].values, out["numpy"][0].dataset["states"].values
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(out["numba"][1], out["numpy"][1])
+    assert 0 < out["numba"][1].max() <= 1
+    m = out["numba"][0].metrics()
+    assert m["rotor_saturation_fraction_max"] == pytest.approx(out["numba"][1].max())
+    assert "rotor_saturation_fraction" in m["per_agent"]["0"]
+
+
+def test_constant_wind_pushes_the_hovering_vehicle_downwind():
+    """At rest, level, in a constant wind w: the initial acceleration is the rotor drag of airspeed -w, by hand."""
+    p = _plant()
+    PL = plant_rows([p])[0]
+    w_h = math.sqrt(CF.weight / (4 * 2.3e-8))
+    s = np.concatenate([np.zeros(12), np.full(4, w_h)])
+    wind = np.array([2.0, 0.0, 0.0])
+    d = plant_rhs_py(s, np.full(4, w_h), PL, wind)
+    np.testing.assert_allclose(d[3], 4 * w_h * 10.2506e-7 * 2.0 / CF.mass, rtol=1e-12)
+    assert abs(d[4]) < 1e-15 and abs(d[5]) < 1e-9
+
+
+def test_batch_refuses_mixed_plants():
+    from flatform import ParameterError, simulate_batch
+
+    with pytest.raises(ParameterError, match="plant.kind"):
+        simulate_batch([_short(**{"sim.duration": 0.2}), _short(**{"sim.duration": 0.2, "plant.kind": "rotors"})])
+
+
+# --------------------------------------------------------------------------------------
+# validation: one line naming the field
+# --------------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "over, path, fragment",
+    [
+        ({"plant.kind": "magic"}, "plant.kind", "'ideal'"),
+        ({"plant.mass_factor": 1.1}, "plant.mass_factor", "set kind = 'rotors'"),
+        ({"plant.kind": "rotors", "plant.mass_factor": 10.0}, "plant.mass_factor", "<= 5"),
+        ({"plant.kind": "rotors", "plant.motor_time_constant": -0.1}, "plant.motor_time_constant", ">= 0"),
+        ({"plant.kind": "rotors", "plant.motor_time_constant": 2.0}, "plant.motor_time_constant", "<= 1"),
+        ({"plant.kind": "rotors", "plant.rotor_speed_max": 100.0}, "plant.rotor_speed_max", "cannot hold the vehicle"),
+        ({"plant.kind": "rotors", "plant.rotor_speed_min": 600.0}, "plant.rotor_speed_min", "below rotor_speed_max"),
+        ({"plant.kind": "rotors", "plant.preset": "dji"}, "plant.preset", "unknown plant preset"),
+        ({"plant.kind": "rotors", "plant.rotor_directions": [1, 1, -1, 2]}, "plant.rotor_directions", "entry 3 must be +1 or -1"),
+        ({"plant.kind": "rotors", "plant.rotor_drag": [0.0, -1.0, 0.0]}, "plant.rotor_drag[1]", ">= 0"),
+        ({"plant.kind": "rotors", "plant.configuration": "h"}, "plant.configuration", "'x'"),
+        (
+            {"plant.kind": "rotors", "team.vehicle.preset": "custom", "team.vehicle.mass": 1.0, "team.vehicle.inertia": [0.01, 0.01, 0.02]},
+            "plant.thrust_coefficient",
+            "plant.preset",
+        ),
+    ],
+)
+def test_bad_plant_fields_name_the_field(over, path, fragment):
+    with pytest.raises(ScenarioError) as e:
+        Scenario().with_overrides(over)
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert msg.startswith(path + ":"), msg
+    assert fragment in msg, msg
+
+
+def test_cli_bad_plant_field_exits_2_with_one_line(tmp_path):
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "flatform",
+            "run",
+            "hover-circle",
+            "--out",
+            str(tmp_path / "o"),
+            "--set",
+            "plant.kind=rotors",
+            "--set",
+            "plant.motor_time_constant=-1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "plant.motor_time_constant" in lines[0], r.stderr
