@@ -20,8 +20,8 @@ import numpy as np
 from .. import agent as A
 from .._progress import Progress
 from ..control.base import Guidance
-from ..results import ExitStatus, Result
 from ..plant import RotorPlant, plant_dynamics, rotor_speed_command
+from ..results import ExitStatus, Result
 from ..vehicle import QuadrotorParams, body_rates, quadrotor_dynamics, rotation_matrix
 from .setup import noise_std, team_arrays
 
