@@ -143,6 +143,8 @@ def _metrics_tables(m: dict[str, Any]) -> str:
         ("max tilt", m.get("max_tilt_deg"), "deg"),
         ("samples at an actuator limit", m.get("saturation_fraction"), "fraction"),
     ]
+    if "rotor_saturation_fraction" in m:  # the rotor plant (issue 14)
+        rows.append(("control periods with a clipped rotor command (mean over agents)", m["rotor_saturation_fraction"], "fraction"))
     out = ['<table><tr><th class="k">metric</th><th>value</th><th class="k">unit</th></tr>']
     for k, v, u in rows:
         out.append(f'<tr><td class="k">{html.escape(k)}</td><td>{_fmt(v)}</td><td class="k">{u}</td></tr>')

@@ -100,6 +100,9 @@ def _variant_metrics(res: Result) -> dict[str, Any]:
     keep["feedforward_source"], keep["law"] = m["feedforward_source"], m["law"]
     if "messages" in m:
         keep["messages"] = m["messages"]
+    for k in ("rotor_saturation_fraction", "rotor_saturation_fraction_max"):  # the rotor plant (issue 14)
+        if k in m:
+            keep[k] = m[k]
     return keep
 
 
