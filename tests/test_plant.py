@@ -341,3 +341,48 @@ def test_cli_bad_plant_field_exits_2_with_one_line(tmp_path):
     assert r.returncode == 2
     lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
     assert len(lines) == 1 and "plant.motor_time_constant" in lines[0], r.stderr
+
+
+# --------------------------------------------------------------------------------------
+# analysis: the motor lag in the linear team model
+# --------------------------------------------------------------------------------------
+def test_motor_lag_growth_rate_matches_simulation():
+    """A motor lag that destabilizes a loop that is stable without it: the linear team model
+    with the lag (analysis/model.py) predicts the simulator's growth rate within 15 %."""
+    from test_analysis import BW, ERRS, _c, _envelope_rate, _hover
+
+    from flatform.analysis import analyze
+
+    tiny = [[0.01 * v for v in e] for e in ERRS]  # linear regime over the whole run
+    base = {**BW, "controller.gains.bandwidth": 1.0, "sim.duration": 40.0, "team.initial.position_error": tiny}
+    rotors = {"plant.kind": "rotors", "plant.rotor_speed_max": math.inf, "plant.rotor_drag": [0.0, 0.0, 0.0]}
+    no_lag = analyze(_hover(**base, **rotors, **{"plant.motor_time_constant": 0.0}), bounds=False).to_dict()["network"]["per_axis"]["x"]
+    assert no_lag["stable"] and no_lag["max_real_part"] < 0
+    sc = _hover(**base, **rotors, **{"plant.motor_time_constant": 0.8})
+    x = analyze(sc, bounds=False).to_dict()["network"]["per_axis"]["x"]
+    assert x["states_per_agent"] == 5  # the chain and the lag state
+    assert x["max_real_part"] == pytest.approx(0.223198, abs=1e-5)
+    assert x["discrete_rate_per_s"] == pytest.approx(0.247021, abs=1e-5)
+    lam = _c(x["eigenvalues"][0])
+    res = simulate(sc)
+    assert res.completed
+    rate, resid = _envelope_rate(res, abs(lam), 15.0, 40.0)
+    assert resid < 0.1
+    assert rate == pytest.approx(x["max_real_part"], rel=0.15)
+    assert rate == pytest.approx(x["discrete_rate_per_s"], rel=0.15)
+
+
+def test_motor_lag_continuous_model_is_the_lag_chain():
+    """Without feedforward each G-bar mode mu of the lagged chain has the characteristic polynomial
+    (tau s + 1) s^4 + k4 s^3 + k3 s^2 + k2 s + k1 mu (the law's output through 1 / (tau s + 1))."""
+    from test_analysis import RING_MU, SWAPPED, _hover, _match_multiset
+
+    tau = 0.1
+    sc = _hover(**{"plant.kind": "rotors", "plant.motor_time_constant": tau, "plant.rotor_speed_max": math.inf, "plant.rotor_drag": [0.0, 0.0, 0.0]})
+    from flatform.analysis import linear_network
+
+    net = linear_network(sc, discrete=False, axis="x")
+    ev = np.linalg.eigvals(net["A"])
+    k1, k2, k3, k4 = SWAPPED
+    want = np.concatenate([np.roots([tau, 1.0, k4, k3, k2, k1 * mu]) for mu in RING_MU])
+    assert _match_multiset(ev, want) < 1e-8

@@ -24,6 +24,12 @@ The altitude loop (10) is the same construction with a 2-integrator chain
 (``Z'' = Z''d - k2Z (Z' - Z'd) - k1Z (Z - Z^d)``): Z^d also comes from the guidance (30)
 in the simulator, so it is a third networked axis and is analysed too.
 
+Motor lag (``plant.kind = "rotors"``, issue 14): linearized about hover each rotor's thrust
+``2 k_eta w_h dw_i`` follows its command through the first-order motor ``tau_m dw' = dw_c - dw``,
+so the thrust and the three torques, hence the chain's top derivative, lag the law's output:
+``X^(nc) = v``, ``tau_m v' = u - v`` (one more state per agent and axis). Drag and model
+mismatch are not in the linear model.
+
 Feedforward modes: ``none``; ``observer`` / ``observer-saturated`` (the estimate of eq.
 (20) before its update, saturations (33)-(34) taken as inactive); ``ideal`` (the
 neighbours' true derivatives; in the sampled model the top derivative comes from the
@@ -75,6 +81,7 @@ __all__ = [
     "effective_feedforward",
     "gbar_modes",
     "linear_network",
+    "motor_time_constant",
     "network_analysis",
     "observer_gain",
     "observer_poles",
@@ -151,6 +158,8 @@ class AgentLoop:
         Whether the neighbours' velocities are measured.
     T : float
         Control period, s.
+    tau_m : float
+        Motor time constant of the plant, s (0: no lag; ``plant.motor_time_constant``).
     """
 
     nc: int
@@ -164,6 +173,7 @@ class AgentLoop:
     Bd: np.ndarray  # (5, m)
     measvel: bool
     T: float  # control period, s
+    tau_m: float = 0.0  # motor time constant, s (issue 14)
 
     @property
     def m(self) -> int:
@@ -182,6 +192,38 @@ def _chain(nc: int) -> tuple[np.ndarray, np.ndarray]:
     B = np.zeros((nc, 1))
     B[nc - 1, 0] = 1.0
     return A, B
+
+
+@functools.lru_cache(maxsize=64)
+def _zoh_lag_chain(nc: int, T: float, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH of the chain driven through the motor lag: [p, v]' = [[A, B], [0, -1/tau]] [p, v] + [0, 1/tau] u."""
+    aug = np.zeros((nc + 2, nc + 2))
+    A, B = _chain(nc)
+    aug[:nc, :nc] = A
+    aug[:nc, nc : nc + 1] = B
+    aug[nc, nc] = -1.0 / tau
+    aug[nc, nc + 1] = 1.0 / tau
+    E = scipy.linalg.expm(aug * T)
+    return E[: nc + 1, : nc + 1].copy(), E[: nc + 1, nc + 1 :].copy()
+
+
+def motor_time_constant(sc: Scenario) -> float:
+    """The plant's motor time constant tau_m, s (0 for the ideal plant).
+
+    Parameters
+    ----------
+    sc : Scenario
+
+    Returns
+    -------
+    float
+        ``plant.motor_time_constant`` as resolved from the plant preset (first vehicle).
+    """
+    plant = getattr(sc, "plant", None)
+    if plant is None or plant.is_ideal:
+        return 0.0
+    v = sc.team.vehicles[0] if sc.team.vehicles else sc.team.vehicle
+    return float(plant.build(v.build()).tau_m)
 
 
 @functools.lru_cache(maxsize=64)
@@ -310,6 +352,7 @@ def agent_loop(sc: Scenario, axis: str, L: np.ndarray | None = None) -> AgentLoo
         Bd=Bd,
         measvel=bool(sc.sensors.neighbor_velocity),
         T=T,
+        tau_m=motor_time_constant(sc),
     )
 
 
@@ -320,7 +363,10 @@ def _local(loop: AgentLoop, discrete: bool) -> dict[str, np.ndarray]:
     nc = loop.nc
     obsv = loop.ff == "observer"
     up = discrete and loop.ff == "ideal"
-    nx = nc + (5 if obsv else 0) + (1 if up else 0)
+    lag = loop.tau_m > 0.0  # the motor lag state v = X^(nc) (issue 14), the last one
+    nx = nc + (5 if obsv else 0) + (1 if up else 0) + (1 if lag else 0)
+    iu = nc + (5 if obsv else 0)  # u_prev
+    il = nx - 1  # v
     I = np.eye(nx)
     Sp = I[:nc]
     kfb = np.asarray(loop.kfb)
@@ -341,23 +387,35 @@ def _local(loop: AgentLoop, discrete: bool) -> dict[str, np.ndarray]:
     Bu = np.zeros((nx, 1))
     Es = np.zeros((nx, 5))
     zs = slice(nc, nc + 5)
-    if discrete:
+    if discrete and lag:
+        Phi, Gam = _zoh_lag_chain(nc, loop.T, loop.tau_m)
+        ix = list(range(nc)) + [il]
+        Ax[np.ix_(ix, ix)] = Phi
+        Bu[ix] = Gam
+    elif discrete:
         Phi, Gam = _zoh_chain(nc, loop.T)
         Ax[:nc, :nc] = Phi
         Bu[:nc] = Gam
+    if discrete:
         if obsv:
             Ax[zs, zs] = loop.Ad
             Es[zs, 0] = loop.Bd[:, 0]
             if loop.m == 2:
                 Es[zs, 1] = loop.Bd[:, 1] * (1.0 if loop.measvel else 0.0)
         if up:
-            Bu[-1, 0] = 1.0  # u_prev(k+1) = u(k)
-            Msig[nc, -1] = 1.0  # neighbours' top derivative from the input they held over the last period
+            Bu[iu, 0] = 1.0  # u_prev(k+1) = u(k)
+            Msig[nc, iu] = 1.0  # neighbours' top derivative from the input they held over the last period (the oracle reads the command)
     else:
         Ac_, Bc_ = _chain(nc)
         Ax[:nc, :nc] = Ac_
-        Bu[:nc] = Bc_
-        Nsig[nc, 0] = 1.0  # X^(nc) = u
+        if lag:  # X^(nc) = v, tau_m v' = u - v
+            Ax[nc - 1, il] = 1.0
+            Ax[il, il] = -1.0 / loop.tau_m
+            Bu[il, 0] = 1.0 / loop.tau_m
+            Msig[nc, il] = 1.0
+        else:
+            Bu[:nc] = Bc_
+            Nsig[nc, 0] = 1.0  # X^(nc) = u
         if obsv:
             Ao, _ = obs.error_matrices(loop.L, loop.measured)
             Ax[zs, zs] = Ao  # z' = A z - L (C z - y) = A_o z + L y
@@ -560,6 +618,8 @@ def _state_names(loop: AgentLoop, discrete: bool, axis: str) -> list[str]:
         names += [f"z{k}" for k in range(5)]
     if discrete and loop.ff == "ideal":
         names += ["u_prev"]
+    if loop.tau_m > 0.0:
+        names += [q + "'" * loop.nc + " (motor lag)"]
     return names
 
 
@@ -822,7 +882,7 @@ def _axis_network(loop: AgentLoop, topo: Topology, w: np.ndarray | None = None) 
     ed = ed[np.argsort(-np.abs(ed), kind="stable")]
     max_re = float(np.max(ec.real))
     rho = float(np.max(np.abs(ed)))
-    nx = loop.nc + (5 if loop.ff == "observer" else 0)
+    nx = loop.nc + (5 if loop.ff == "observer" else 0) + (1 if loop.tau_m > 0.0 else 0)
     return {
         "chain_order": loop.nc,
         "states_per_agent": nx,
