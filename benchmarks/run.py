@@ -5,6 +5,11 @@ state are per case; the children belong to this process tree and run one after a
 
 ``vs-rotorpy``        one quadrotor on a 2 m circle at 1 m/s for 10 s: RotorPy at its defaults
                       vs flatform (crazyflie, exact law with observer, 1 kHz / 50 Hz);
+``vs-rotorpy-fidelity``  the same circle at equal fidelity: flatform with ``plant.kind =
+                      "rotors"`` (crazyflie: first-order motors tau_m = 0.072 s, rotor
+                      drag, rotor speed limits, as RotorPy's ``Multirotor`` defaults) vs
+                      RotorPy, and flatform's own cost with the rotor plant on vs off
+                      (timed alternately in one process);
 ``paper-simulation``  the sec. 5.1 preset end to end, compile (cold cache) and cache load
                       (warm cache) reported apart from the run;
 ``scaling``           ns per agent-step for N = 4 .. 10,000 (ring and random geometric graph),
@@ -39,7 +44,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-CASES = ["vs-rotorpy", "paper-simulation", "scaling", "batch", "floor"]
+CASES = ["vs-rotorpy", "vs-rotorpy-fidelity", "paper-simulation", "scaling", "batch", "floor"]
 
 # ----------------------------------------------------------------------------- helpers
 
@@ -215,6 +220,62 @@ def case_vs_rotorpy(quick: bool) -> dict:
     out["ratio"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_s_per_agent_s"]
     out["ratio_kernel"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_kernel_s_per_agent_s"]
     out["ratio_fresh"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_fresh_s_per_agent_s"]
+    return out
+
+
+def case_vs_rotorpy_fidelity(quick: bool) -> dict:
+    """Equal fidelity (issue 14): motors and drag on in both. RotorPy's ``Multirotor`` runs
+    with its defaults (aero = True: rotor drag; first-order motors with crazyflie_params'
+    tau_m), flatform with ``plant.kind = "rotors"`` on the crazyflie plant preset (the same
+    numbers). flatform's ideal and rotor plants are timed alternately in this process, so
+    their ratio is measured side by side."""
+    import numpy as np
+
+    import flatform
+
+    ideal = flatform_circle_scenario()
+    rotors = ideal.with_overrides({"plant.kind": "rotors"})
+    out: dict = {"plant": "crazyflie rotors (tau_m 0.072 s, rotor drag, 0..2500 rad/s)"}
+    t0 = time.perf_counter()
+    res = flatform.simulate(rotors)
+    out["flatform_rotors_first_call_s"] = time.perf_counter() - t0  # compile or cache load + run
+    flatform.simulate(ideal)
+    reps = 3 if quick else 10
+    samples: dict = {"ideal": [], "rotors": [], "ideal_kernel": [], "rotors_kernel": []}
+    _settle()
+    for _ in range(reps):  # alternately, so the machine's load hits both alike
+        for name, sc in (("ideal", ideal), ("rotors", rotors)):
+            t0 = time.perf_counter()
+            r = flatform.simulate(sc)
+            samples[name].append(time.perf_counter() - t0)
+            samples[name + "_kernel"].append(float(r.dataset.attrs["wall_time_s"]))
+    for k, v in samples.items():
+        out[f"flatform_{k}_s_per_agent_s"] = min(v) / T_FINAL
+    out["flatform_rotors_over_ideal"] = min(samples["rotors"]) / min(samples["ideal"])
+    out["flatform_rotors_over_ideal_kernel"] = min(samples["rotors_kernel"]) / min(samples["ideal_kernel"])
+    out["flatform_rotors_over_ideal_per_round"] = [a / b for a, b in zip(samples["rotors"], samples["ideal"])]
+    ds = res.dataset
+    err = np.linalg.norm(ds["formation_error"].values[:, 0, :], axis=-1)
+    out["flatform_rotors_rms_tracking_error_m"] = float(np.sqrt(np.mean(err[ds["time"].values >= 2.0] ** 2)))
+    out["flatform_rotors_status"] = res.status
+    out["flatform_rotors_saturation_fraction"] = float(res.metrics().get("rotor_saturation_fraction", math.nan))
+    try:
+        import rotorpy  # noqa: F401
+    except ImportError:
+        out["rotorpy_skipped"] = "rotorpy is not installed: pip install -e '.[bench]'"
+        return out
+    try:
+        from importlib.metadata import version
+
+        out["rotorpy_version"] = version("rotorpy")
+    except Exception:  # not installed as a distribution
+        out["rotorpy_version"] = "3.x"
+    _rotorpy_run()  # warm-up
+    rp, info = _best(_rotorpy_run, 1 if quick else 3)
+    out["rotorpy_s_per_vehicle_s"] = rp / T_FINAL
+    out["rotorpy_rms_tracking_error_m"] = info["rms_tracking_error_m"]
+    out["ratio"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_rotors_s_per_agent_s"]
+    out["ratio_kernel"] = out["rotorpy_s_per_vehicle_s"] / out["flatform_rotors_kernel_s_per_agent_s"]
     return out
 
 
@@ -597,6 +658,8 @@ def _run_child(kind: str, quick: bool, spec: str | None) -> None:
         out = _floor_child(quick)
     elif kind == "vs-rotorpy":
         out = case_vs_rotorpy(quick)
+    elif kind == "vs-rotorpy-fidelity":
+        out = case_vs_rotorpy_fidelity(quick)
     else:
         raise SystemExit(f"unknown child {kind!r}")
     print(json.dumps(out))
@@ -655,6 +718,34 @@ def report(res: dict) -> list[str]:
                         "vs-rotorpy: flatform >= 1,000x cheaper (end to end)",
                         v["ratio"] >= 1000,
                         f"ratio {v['ratio']:.0f}x end to end ({v['ratio_fresh']:.0f}x with a new scenario each call), {v['ratio_kernel']:.0f}x kernel only; best of {len(v.get('processes', [])) or 1} processes each",
+                    )
+                )
+    if "vs-rotorpy-fidelity" in res:
+        v = res["vs-rotorpy-fidelity"]
+        if "error" in v:
+            L.append(f"vs-rotorpy-fid.   ERROR {v['error']}")
+        else:
+            L.append(
+                f"vs-rotorpy-fid.   flatform rotor plant {_f(v['flatform_rotors_s_per_agent_s'])} s/vehicle-s end to end "
+                f"({_f(v['flatform_rotors_kernel_s_per_agent_s'])} kernel) vs ideal plant {_f(v['flatform_ideal_s_per_agent_s'])} "
+                f"({_f(v['flatform_ideal_kernel_s_per_agent_s'])} kernel), side by side: rotors/ideal {_f(v['flatform_rotors_over_ideal'])} end to end, "
+                f"{_f(v['flatform_rotors_over_ideal_kernel'])} kernel; rms error {_f(v.get('flatform_rotors_rms_tracking_error_m'))} m, "
+                f"rotor saturation {_f(v.get('flatform_rotors_saturation_fraction'))}{_oth(v)}"
+            )
+            if v.get("rotorpy_s_per_vehicle_s") is None:
+                L.append(f"vs-rotorpy-fid.   SKIP RotorPy: {v.get('rotorpy_skipped')}")
+                goals.append(
+                    ("vs-rotorpy-fidelity: flatform >= 1,000x cheaper at equal fidelity (end to end)", None, "not evaluated: " + str(v.get("rotorpy_skipped")))
+                )
+            else:
+                L.append(
+                    f"vs-rotorpy-fid.   RotorPy {v.get('rotorpy_version')} {_f(v['rotorpy_s_per_vehicle_s'])} s/vehicle-s (rms error {_f(v.get('rotorpy_rms_tracking_error_m'))} m)"
+                )
+                goals.append(
+                    (
+                        "vs-rotorpy-fidelity: flatform >= 1,000x cheaper at equal fidelity (end to end)",
+                        v["ratio"] >= 1000,
+                        f"ratio {v['ratio']:.0f}x end to end, {v['ratio_kernel']:.0f}x kernel only",
                     )
                 )
     if "paper-simulation" in res:
@@ -781,6 +872,8 @@ def main(argv: list[str] | None = None) -> int:
         tc = time.perf_counter()
         if case == "vs-rotorpy":
             res[case] = case_vs_rotorpy_processes(a.quick)
+        elif case == "vs-rotorpy-fidelity":
+            res[case] = _child("vs-rotorpy-fidelity", a.quick)
         elif case == "paper-simulation":
             res[case] = case_paper_simulation(a.quick)
         elif case == "scaling":

@@ -466,4 +466,24 @@ tilt_limit_deg = 80.0     # the run stops as diverged beyond this tilt
 backend = "numba"         # numba | numpy
 parallel = "auto"         # auto | on | off
 settle_time = 20.0        # s: metrics "after settling" start here
+
+[plant]                   # the simulated plant; the controller keeps team.vehicle (docs/PLANT.md)
+kind = "ideal"            # ideal (eq. 3) | rotors: mixer, rotor speed limits, motors, drag, mismatch
+# The rotor fields below apply to kind = "rotors"; a missing one comes from `preset`.
+# preset = "crazyflie"            # crazyflie | ardrone2 | custom (default: the vehicle preset's name)
+# configuration = "x"             # x | + (rotor layout)
+# arm_length = 0.043              # m (default: the vehicle's)
+# thrust_coefficient = 2.3e-8     # k_eta, N/(rad/s)^2 (nominal: the onboard mixer's)
+# torque_coefficient = 7.8e-10    # k_m, N m/(rad/s)^2
+# rotor_directions = [1, -1, 1, -1]
+# rotor_speed_min = 0.0           # rad/s
+# rotor_speed_max = 2500.0        # rad/s (inf: no limit)
+# motor_time_constant = 0.072     # s, first-order motors (0: no lag)
+# rotor_drag = [1.02506e-6, 1.02506e-6, 7.553e-7]   # [k_d, k_d, k_z], kg/rad (RotorPy's rotor drag)
+# parasitic_drag = [0.0, 0.0, 0.0]                  # [c_Dx, c_Dy, c_Dz], N/(m/s)^2
+# mass_factor = 1.0               # plant / nominal, 0.2 .. 5 (model mismatch)
+# inertia_factor = 1.0
+# thrust_factor = 1.0
+# rotor_thrust_factors = [1.0, 1.0, 1.0, 1.0]        # per rotor, times thrust_factor
+# rotor_torque_factors = [1.0, 1.0, 1.0, 1.0]
 """

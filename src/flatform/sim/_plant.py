@@ -85,8 +85,12 @@ def rotor_command(u, pl, wc):
 
 
 @nb.njit(inline="always", **NUMBA_OPTS)
-def _plant_rhs(s, wc, pl, wx, wy, wz, out):
-    """ds/dt of the rotor plant (flatform.plant.plant_dynamics), s and out (16,)."""
+def _plant_rhs(s, w0, w1, w2_, w3, pl, wx, wy, wz):
+    """ds/dt of the rotor plant (flatform.plant.plant_dynamics); s and the result are 16-tuples.
+
+    Tuples, not arrays: LLVM keeps them in registers (with arrays every stage went through
+    memory and its aliasing barriers, 2-3x slower; the same reason as sim/_physics.py's
+    latency path). w0..w3: the held rotor commands."""
     fi, th, ps = s[6], s[7], s[8]
     fd, td, pd = s[9], s[10], s[11]
     sf, cf = math.sin(fi), math.cos(fi)
@@ -108,12 +112,14 @@ def _plant_rhs(s, wc, pl, wx, wy, wz, out):
     vbx = R00 * ax + R10 * ay + R20 * az  # R^T (v - w)
     vby = R01 * ax + R11 * ay + R21 * az
     vbz = R02 * ax + R12 * ay + R22 * az
-    lag = pl[PL_TAU] > 0.0
+    tau = pl[PL_TAU]
+    lag = tau > 0.0
     kdx, kdy, kdz = pl[PL_KD], pl[PL_KD + 1], pl[PL_KD + 2]
     Fx = Fy = Fz = 0.0
     Mx = My = Mz = 0.0
     for i in range(4):
-        w = s[12 + i] if lag else wc[i]
+        wci = w0 if i == 0 else (w1 if i == 1 else (w2_ if i == 2 else w3))
+        w = s[12 + i] if lag else wci
         rx, ry, rz = pl[PL_POS + 3 * i], pl[PL_POS + 3 * i + 1], pl[PL_POS + 3 * i + 2]
         lx = vbx + (q * rz - r * ry)  # local airspeed at the hub (l. 338)
         ly = vby + (r * rx - p * rz)
@@ -134,15 +140,6 @@ def _plant_rhs(s, wc, pl, wx, wy, wz, out):
     Fz -= vn * pl[PL_CD + 2] * vbz
     m, g = pl[PL_M], pl[PL_G]
     ixx, iyy, izz = pl[PL_IXX], pl[PL_IYY], pl[PL_IZZ]
-    out[0] = s[3]
-    out[1] = s[4]
-    out[2] = s[5]
-    out[3] = (R00 * Fx + R01 * Fy + R02 * Fz) / m  # eq. (3): m v_dot = -m g e3 + R F_b
-    out[4] = (R10 * Fx + R11 * Fy + R12 * Fz) / m
-    out[5] = (R20 * Fx + R21 * Fy + R22 * Fz - m * g) / m
-    out[6] = fd
-    out[7] = td
-    out[8] = pd
     pdot = (Mx - (izz - iyy) * q * r) / ixx  # eq. (3): J Omega_dot = M - Omega x J Omega
     qdot = (My - (ixx - izz) * r * p) / iyy
     rdot = (Mz - (iyy - ixx) * p * q) / izz
@@ -150,11 +147,74 @@ def _plant_rhs(s, wc, pl, wx, wy, wz, out):
     b1 = qdot - (-sf * fd * td + (-st * td * sf + ct * cf * fd) * pd)
     b2 = rdot - (-cf * fd * td + (-st * td * cf - ct * sf * fd) * pd)
     y2 = (sf * b1 + cf * b2) / ct
-    out[9] = b0 + st * y2
-    out[10] = cf * b1 - sf * b2
-    out[11] = y2
-    for i in range(4):
-        out[12 + i] = (wc[i] - s[12 + i]) / pl[PL_TAU] if lag else 0.0  # motors (l. 281)
+    # motors (l. 281)
+    d0 = (w0 - s[12]) / tau if lag else 0.0
+    d1 = (w1 - s[13]) / tau if lag else 0.0
+    d2 = (w2_ - s[14]) / tau if lag else 0.0
+    d3 = (w3 - s[15]) / tau if lag else 0.0
+    return (
+        s[3],
+        s[4],
+        s[5],
+        (R00 * Fx + R01 * Fy + R02 * Fz) / m,  # eq. (3): m v_dot = -m g e3 + R F_b
+        (R10 * Fx + R11 * Fy + R12 * Fz) / m,
+        (R20 * Fx + R21 * Fy + R22 * Fz - m * g) / m,
+        fd,
+        td,
+        pd,
+        b0 + st * y2,
+        cf * b1 - sf * b2,
+        y2,
+        d0,
+        d1,
+        d2,
+        d3,
+    )
+
+
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _axpy16(s, h, k):
+    return (
+        s[0] + h * k[0],
+        s[1] + h * k[1],
+        s[2] + h * k[2],
+        s[3] + h * k[3],
+        s[4] + h * k[4],
+        s[5] + h * k[5],
+        s[6] + h * k[6],
+        s[7] + h * k[7],
+        s[8] + h * k[8],
+        s[9] + h * k[9],
+        s[10] + h * k[10],
+        s[11] + h * k[11],
+        s[12] + h * k[12],
+        s[13] + h * k[13],
+        s[14] + h * k[14],
+        s[15] + h * k[15],
+    )
+
+
+@nb.njit(inline="always", **NUMBA_OPTS)
+def _rk4_combine16(s, h6, k1, k2, k3, k4):
+    """s + h6 (k1 + 2 k2 + 2 k3 + k4), summed left to right."""
+    return (
+        s[0] + h6 * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+        s[1] + h6 * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+        s[2] + h6 * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+        s[3] + h6 * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+        s[4] + h6 * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+        s[5] + h6 * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+        s[6] + h6 * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+        s[7] + h6 * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+        s[8] + h6 * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
+        s[9] + h6 * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
+        s[10] + h6 * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]),
+        s[11] + h6 * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]),
+        s[12] + h6 * (k1[12] + 2.0 * k2[12] + 2.0 * k3[12] + k4[12]),
+        s[13] + h6 * (k1[13] + 2.0 * k2[13] + 2.0 * k3[13] + k4[13]),
+        s[14] + h6 * (k1[14] + 2.0 * k2[14] + 2.0 * k3[14] + k4[14]),
+        s[15] + h6 * (k1[15] + 2.0 * k2[15] + 2.0 * k3[15] + k4[15]),
+    )
 
 
 @nb.njit(**NUMBA_OPTS)
@@ -167,46 +227,34 @@ def rk4_plant(X, XR, U, PL, WIND, step, i, dt, nsub, SAT):
     wc = np.empty(4)
     if rotor_command(U[i], pl, wc):
         SAT[i] += 1
+    w0, w1, w2, w3 = wc[0], wc[1], wc[2], wc[3]
     wx = wy = wz = 0.0
     if WIND.shape[0] > 0:
         wx, wy, wz = WIND[step, i, 0], WIND[step, i, 1], WIND[step, i, 2]
-    s = np.empty(16)
-    for j in range(12):
-        s[j] = X[i, j]
-    for j in range(4):
-        s[12 + j] = XR[i, j]
-    st = np.empty(16)
-    k = np.empty(16)
-    ks = np.empty(16)
+    s = (X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6], X[i, 7], X[i, 8], X[i, 9], X[i, 10], X[i, 11], XR[i, 0], XR[i, 1], XR[i, 2], XR[i, 3])
     h2 = 0.5 * dt
     h6 = dt / 6.0
     for _ in range(nsub):
-        _plant_rhs(s, wc, pl, wx, wy, wz, k)
-        for j in range(16):
-            ks[j] = k[j]
-            st[j] = s[j] + h2 * k[j]
-        _plant_rhs(st, wc, pl, wx, wy, wz, k)
-        for j in range(16):
-            ks[j] = ks[j] + 2.0 * k[j]
-            st[j] = s[j] + h2 * k[j]
-        _plant_rhs(st, wc, pl, wx, wy, wz, k)
-        for j in range(16):
-            ks[j] = ks[j] + 2.0 * k[j]
-            st[j] = s[j] + dt * k[j]
-        _plant_rhs(st, wc, pl, wx, wy, wz, k)
-        for j in range(16):
-            s[j] = s[j] + h6 * (ks[j] + k[j])
+        k1 = _plant_rhs(s, w0, w1, w2, w3, pl, wx, wy, wz)
+        k2 = _plant_rhs(_axpy16(s, h2, k1), w0, w1, w2, w3, pl, wx, wy, wz)
+        k3 = _plant_rhs(_axpy16(s, h2, k2), w0, w1, w2, w3, pl, wx, wy, wz)
+        k4 = _plant_rhs(_axpy16(s, dt, k3), w0, w1, w2, w3, pl, wx, wy, wz)
+        s = _rk4_combine16(s, h6, k1, k2, k3, k4)
     for j in range(12):
         X[i, j] = s[j]
+    lag = pl[PL_TAU] > 0.0
     for j in range(4):
-        XR[i, j] = s[12 + j] if pl[PL_TAU] > 0.0 else wc[j]
+        XR[i, j] = s[12 + j] if lag else wc[j]
 
 
 @nb.njit(**NUMBA_OPTS)
 def plant_rhs_py(s, wc, pl, wind):
     """Test hook: ds/dt (16,) of one agent's compiled rotor plant."""
+    t = (s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12], s[13], s[14], s[15])
+    d = _plant_rhs(t, wc[0], wc[1], wc[2], wc[3], pl, wind[0], wind[1], wind[2])
     out = np.empty(16)
-    _plant_rhs(s, wc, pl, wind[0], wind[1], wind[2], out)
+    for j in range(16):
+        out[j] = d[j]
     return out
 
 
