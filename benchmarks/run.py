@@ -240,7 +240,7 @@ def case_vs_rotorpy_fidelity(quick: bool) -> dict:
     res = flatform.simulate(rotors)
     out["flatform_rotors_first_call_s"] = time.perf_counter() - t0  # compile or cache load + run
     flatform.simulate(ideal)
-    reps = 3 if quick else 10
+    reps = 5 if quick else 40  # many: under load most calls are preempted, the best ones are not
     samples: dict = {"ideal": [], "rotors": [], "ideal_kernel": [], "rotors_kernel": []}
     _settle()
     for _ in range(reps):  # alternately, so the machine's load hits both alike

@@ -31,6 +31,7 @@ rotor_torque_factors        per rotor k_m / nominal                  4 x [0.2, 5
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Annotated, Any, Literal
 
@@ -189,6 +190,9 @@ class PlantModel(BaseModel):
         """
         if self.is_ideal:
             return None
+        return _build(self, vehicle)
+
+    def _build(self, vehicle: QuadrotorParams) -> RotorPlant:
         b = self._rotor_numbers(vehicle)
         pos = rotor_positions(b["configuration"], b["arm_length"])
         dirs = np.asarray(b["rotor_directions"], dtype=float)
@@ -224,6 +228,13 @@ class PlantModel(BaseModel):
             rotor_drag=b["rotor_drag"],
             parasitic_drag=b["parasitic_drag"],
         )
+
+
+@functools.lru_cache(maxsize=256)
+def _build(plant: PlantModel, vehicle: QuadrotorParams) -> RotorPlant:
+    """Memoized by value: a sweep rebuilds the same plant for every run (both are frozen and
+    hashable; the RotorPlant's arrays are read-only, so it is safe to share)."""
+    return plant._build(vehicle)
 
 
 def check_plant(plant: PlantModel, vehicles: list[tuple[str, QuadrotorParams]]) -> None:
