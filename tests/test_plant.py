@@ -198,6 +198,27 @@ def test_derivative_matches_rotorpy_multirotor():
         np.testing.assert_allclose(d[12:16], d_rp[16:20], rtol=1e-12)  # motors
 
 
+def test_derivative_matches_recorded_rotorpy_numbers():
+    """The same cross-check without RotorPy installed: tests/data/rotorpy_crazyflie_sdot.json holds
+    RotorPy 3.0.0's ``Multirotor(crazyflie_params + c_D = (0.01, 0.02, 0.03), aero=True)._s_dot_fn``
+    at 4 states (numpy default_rng(2024): x ~ 0.4 N(0, 1) with theta clipped to [-1, 1], rotor
+    speeds and commands 1500 + 500 U(0, 1) rad/s, wind N(0, 1) m/s; quaternion from
+    Rotation.from_euler("ZYX", [psi, theta, phi]), body rates T(phi, theta) Theta_dot), recorded
+    once by a script run in the shared venv where RotorPy is installed."""
+    import json
+    from pathlib import Path
+
+    data = json.loads((Path(__file__).parent / "data" / "rotorpy_crazyflie_sdot.json").read_text())
+    p = _plant(parasitic_drag=[0.01, 0.02, 0.03])
+    for c in data["cases"]:
+        x = np.array(c["x"])
+        d = plant_dynamics(0.0, np.concatenate([x, c["rotor_speeds"]]), np.array(c["rotor_command"]), p, np.array(c["wind"]))
+        np.testing.assert_allclose(d[3:6], c["v_dot"], rtol=1e-10, atol=1e-12)
+        om_dot = euler_rate_matrix(x[6:9]) @ d[9:12] + euler_rate_matrix_dot(x[6:9], x[9:12]) @ x[9:12]
+        np.testing.assert_allclose(om_dot, c["omega_dot"], rtol=1e-9, atol=1e-9 * np.abs(c["omega_dot"]).max())
+        np.testing.assert_allclose(d[12:16], c["rotor_accel"], rtol=1e-12)
+
+
 # --------------------------------------------------------------------------------------
 # runs
 # --------------------------------------------------------------------------------------
@@ -386,3 +407,38 @@ def test_motor_lag_continuous_model_is_the_lag_chain():
     k1, k2, k3, k4 = SWAPPED
     want = np.concatenate([np.roots([tau, 1.0, k4, k3, k2, k1 * mu]) for mu in RING_MU])
     assert _match_multiset(ev, want) < 1e-8
+
+
+def test_cli_run_writes_rotor_saturation_to_metrics_json(tmp_path):
+    """``flatform run ... --set plant.kind=rotors``: metrics.json carries the rotor saturation metric."""
+    import json
+
+    out = tmp_path / "o"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "flatform",
+            "run",
+            "hover-circle",
+            "--no-figures",
+            "--out",
+            str(out),
+            "--set",
+            "plant.kind=rotors",
+            "--set",
+            "plant.rotor_speed_max=353.6",  # ardrone2 hovers at 353.55 rad/s: a tight band
+            "--set",
+            "plant.rotor_speed_min=353.5",
+            "--set",
+            "sim.duration=2.0",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert r.returncode in (0, 3), r.stderr
+    m = json.loads((out / "metrics.json").read_text())["variants"]["run"]
+    assert 0.0 < m["rotor_saturation_fraction"] <= m["rotor_saturation_fraction_max"] <= 1.0
+    assert set(m["per_agent"]) == {"0", "1", "2", "3"}
+    assert all("rotor_saturation_fraction" in a for a in m["per_agent"].values())
