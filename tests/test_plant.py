@@ -442,3 +442,11 @@ def test_cli_run_writes_rotor_saturation_to_metrics_json(tmp_path):
     assert 0.0 < m["rotor_saturation_fraction"] <= m["rotor_saturation_fraction_max"] <= 1.0
     assert set(m["per_agent"]) == {"0", "1", "2", "3"}
     assert all("rotor_saturation_fraction" in a for a in m["per_agent"].values())
+
+
+def test_switching_back_to_the_ideal_plant_resets_the_rotor_fields():
+    sc = Scenario().with_overrides({"plant.kind": "rotors", "plant.mass_factor": 1.2, "plant.motor_time_constant": 0.1})
+    back = sc.with_overrides({"plant.kind": "ideal"})
+    assert back.plant == Scenario().plant
+    with pytest.raises(ScenarioError, match=r"^plant\.mass_factor: applies only to kind = 'rotors'"):
+        sc.with_overrides({"plant.kind": "ideal", "plant.mass_factor": 1.3})

@@ -84,7 +84,7 @@ from .paths import (
     require,
     set_path,
 )
-from .plant_model import PlantModel, check_plant
+from .plant_model import PLANT_APPLIES, PlantModel, check_plant
 
 __all__ = [
     "Scenario",
@@ -145,6 +145,7 @@ APPLIES: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
     ),
     "controller.gains": ("preset", {"bandwidth": ("bandwidth",), "bandwidth_z": ("bandwidth",), "bandwidth_psi": ("bandwidth",)}),
     "observer": ("gains", {"bandwidth": ("bandwidth",), "poles": ("poles",), "L": ("explicit",)}),
+    "plant": ("kind", PLANT_APPLIES),  # every rotor field applies to kind = "rotors" only (issue 14)
 }
 
 #: the accepted spellings of a section's kind -> the canonical one

@@ -136,7 +136,7 @@ class PlantModel(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> "PlantModel":
-        check_applies(self, "kind", PLANT_APPLIES)
+        check_applies(self, "kind", PLANT_APPLIES)  # also registered in scenario.models.APPLIES (reset on a kind switch)
         lo = self.rotor_speed_min
         hi = self.rotor_speed_max
         if lo is not None and hi is not None and lo >= hi:
