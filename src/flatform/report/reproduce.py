@@ -102,6 +102,9 @@ def _variant_metrics(res: Result) -> dict[str, Any]:
         keep["messages"] = m["messages"]
     if "events" in m:  # faults (issue 14)
         keep["events"] = m["events"]
+    for k in ("rotor_saturation_fraction", "rotor_saturation_fraction_max"):  # the rotor plant (issue 14)
+        if k in m:
+            keep[k] = m[k]
     return keep
 
 

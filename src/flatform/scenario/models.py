@@ -15,6 +15,7 @@ A scenario has these sections (the same names as the TOML file sections):
 ``wind``        constant wind, 1-cosine gust, Dryden turbulence (:mod:`.wind_model`, off by default)
 ``sim``         duration, physics step, control period, recording, seed, divergence limit
 ``faults``      sensing and communication faults: link delay / jitter / loss, sensor faults, events (off when absent)
+``plant``       the simulated plant: ideal (eq. 3, default) or rotors, motors, drag, mismatch (:mod:`.plant_model`)
 
 Validation happens in two stages, both raising errors that name the field path
 (``formation.offsets[3]``, ``graph.edges[2]``, ``team.vehicle.mass``):
@@ -87,6 +88,7 @@ from .paths import (
     set_path,
 )
 from .wind_model import WIND_APPLIES, WindModel
+from .plant_model import PLANT_APPLIES, PlantModel, check_plant
 
 __all__ = [
     "Scenario",
@@ -106,6 +108,7 @@ __all__ = [
     "SensorModel",
     "SimModel",
     "WindModel",
+    "PlantModel",
     "REFERENCE_KINDS",
     "PD_FORMATION_GAINS",
     "MAX_RECORD_GB",
@@ -148,6 +151,7 @@ APPLIES: dict[str, tuple[str, dict[str, tuple[str, ...]]]] = {
     "controller.gains": ("preset", {"bandwidth": ("bandwidth",), "bandwidth_z": ("bandwidth",), "bandwidth_psi": ("bandwidth",)}),
     "observer": ("gains", {"bandwidth": ("bandwidth",), "poles": ("poles",), "L": ("explicit",)}),
     "wind": WIND_APPLIES,
+    "plant": ("kind", PLANT_APPLIES),  # every rotor field applies to kind = "rotors" only (issue 14)
 }
 
 #: the accepted spellings of a section's kind -> the canonical one
@@ -939,6 +943,7 @@ class Scenario(_Model):
     sim: SimModel = SimModel()
     faults: FaultsModel | None = None  # sensing and communication faults (issue 14), off when absent
     wind: WindModel = WindModel()
+    plant: PlantModel = PlantModel()  # the simulated plant (issue 14); the controller keeps the nominal vehicle
 
     @model_validator(mode="after")
     def _cross(self) -> "Scenario":
@@ -1085,6 +1090,10 @@ def _check_cross(sc: Scenario) -> None:
         )
     if sc.faults is not None:  # agent ids, edges and times of the faults section
         check_faults(sc)
+    # plant (issue 14): the rotors must be able to hold every vehicle of the team
+    if not sc.plant.is_ideal:
+        vs = [(f"team.vehicles[{k}]", v.build()) for k, v in enumerate(sc.team.vehicles)] if sc.team.vehicles else [("team.vehicle", sc.team.vehicle.build())]
+        check_plant(sc.plant, vs)
     # observer / sensors consistency (the observer needs the guidance velocity)
     if sc.observer.measured == "position-velocity" and not sc.sensors.neighbor_velocity and sc.feedforward.mode in ("observer", "observer-saturated"):
         raise FieldError(

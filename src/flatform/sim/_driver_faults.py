@@ -46,6 +46,7 @@ from ..faults.timeline import MODE_FALL, MODE_LAND, MODE_NORMAL
 from ._cache import named_copy
 from ._layout import CTRL_CHUNK, NROW, NUMBA_OPTS, R_X, STATUS_RUNNING, W
 from ._physics import check_agent, gather_block, lanes, rk4_block, rk4_scalar, true_derivs
+from ._plant import rk4_plant
 
 __all__ = ["advance_faults_serial", "advance_faults_parallel"]
 
@@ -83,6 +84,10 @@ def _advance_faults_impl(
     FAIL,
     scalar_physics,
     FROZEN,
+    XR,
+    PL,
+    WIND,
+    SAT,
     AGE,
     MODE,
     SADD,
@@ -270,7 +275,13 @@ def _advance_faults_impl(
                                 REC_Z[r, i, a, o] = ZREC[i, a, o]
             n_rec += 1
         # physics, zero-order hold
-        if scalar_physics:
+        if PL.shape[0] > 0:  # the rotor plant (issue 14): a team-wide choice, sim/_plant.py (as in _driver)
+            for i in nb.prange(n):
+                if FROZEN[i] == 0:
+                    rk4_plant(X, XR, U, PL, WIND, step, i, dt, nsub, SAT)
+                    if MODE[step, i] != MODE_FALL:  # a fallen agent is out of the checks
+                        check_agent(X, i, tilt_cos_min, FAIL)
+        elif scalar_physics:
             for i in nb.prange(n):
                 if FROZEN[i] == 0:
                     rk4_scalar(X, U, i, P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], dt, nsub)
