@@ -87,8 +87,8 @@ from .paths import (
     require,
     set_path,
 )
-from .wind_model import WIND_APPLIES, WindModel
 from .plant_model import PLANT_APPLIES, PlantModel, check_plant
+from .wind_model import WIND_APPLIES, WindModel
 
 __all__ = [
     "Scenario",

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StrictFloat, StrictInt, model_validator
 
 from .paths import FieldError, check_applies, require
@@ -89,17 +90,16 @@ class WindModel(BaseModel):
 
 
 def _has_drag(sc: Any) -> bool:
-    """True when the scenario's plant has a drag term (a ``plant`` section with a non-zero ``*drag*`` field)."""
+    """True when the scenario's plant has a drag term (a rotor plant whose rotor or parasitic drag is not zero)."""
     plant = getattr(sc, "plant", None)
-    if plant is None:
+    if plant is None or plant.is_ideal:
         return False
-    for name in type(plant).model_fields:
-        if "drag" in name:
-            v = getattr(plant, name)
-            vals = v if isinstance(v, (tuple, list)) else (v,)
-            if any(isinstance(x, (int, float)) and x != 0 for x in vals) or (isinstance(v, str) and v not in ("none", "off")):
-                return True
-    return False
+    try:
+        vehicles = [v.build() for v in sc.team.vehicles] if sc.team.vehicles else [sc.team.vehicle.build()]
+        built = [plant.build(v) for v in vehicles]
+    except Exception:  # an invalid plant is reported by validation, not here
+        return True
+    return any(p is not None and (np.any(np.asarray(p.rotor_drag) != 0) or np.any(np.asarray(p.parasitic_drag) != 0)) for p in built)
 
 
 def wind_warnings(sc: Any) -> list[str]:

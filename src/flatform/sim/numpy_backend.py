@@ -148,7 +148,7 @@ def run_numpy(sim: Any) -> Result:
     # the rotor plant (issue 14): rotor speeds start at the mixer's command for the initial input
     plants = b.plants
     # the wind of run 0 (world frame, m/s, per control period; flatform.wind), fresh per run: the generator is stateful
-    winds = sim.wind if sim.wind is not None else wind_fields(b, sim.dt_ctrl)
+    winds = sim.wind if sim.wind is not None else wind_fields([b], sim.dt_ctrl)
     if plants is not None:
         xr = np.stack([rotor_speed_command(u[i], plants[i])[0] for i in range(n)])
         sat_count = np.zeros(n)
