@@ -1,4 +1,4 @@
-"""Command line: ``flatform run|init|check|analyze|animate|report|presets|reproduce|demo``.
+"""Command line: ``flatform run|init|check|analyze|animate|report|presets|reproduce|demo|sweep|sweep-report``.
 
 Exit status: 0 success; 3 ``flatform run`` whose run diverged (its data up to the divergence
 and its report are written all the same; ``reproduce`` and ``demo`` exit 0 and give each
@@ -765,6 +765,80 @@ def cmd_presets(args: argparse.Namespace) -> int:
     return 0
 
 
+# -- sweeps (flatform.sweep) ------------------------------------------------------------
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """`flatform sweep SPEC --out STORE`: run (or ``--dry-run`` plan, or ``--analyze``) a sweep into a Zarr store.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (see :func:`build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status (see the module docstring); 0 also when some runs diverged (their
+        status is in the store).
+    """
+    from ._progress import progress_label
+    from .sweep import analyze_sweep, default_workers, load_spec, plan_sweep, run_sweep
+
+    spec = load_spec(args.spec)
+    if args.workers is not None and args.workers < 1:
+        raise _UsageError(f"--workers {args.workers}: must be at least 1")
+    if args.dry_run:
+        print(plan_sweep(spec, args.workers or default_workers()).describe(args.workers or default_workers()))
+        return 0
+    if not args.out:
+        raise _UsageError("sweep needs --out STORE (a new .zarr folder, or an existing one with --resume)")
+    bar = False if args.quiet else None
+    if args.analyze:
+        print(analyze_sweep(spec, args.out, progress=bar).line())
+        return 0
+    with progress_label("sweep"):
+        summary = run_sweep(spec, args.out, resume=args.resume, scheduler=args.scheduler, workers=args.workers, progress=bar)
+    print(summary.line())
+    return 0
+
+
+def cmd_sweep_report(args: argparse.Namespace) -> int:
+    """`flatform sweep-report STORE [--out DIR]`: metrics table, figures and report.html of a sweep store.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line (see :func:`build_parser`).
+
+    Returns
+    -------
+    int
+        The exit status (see the module docstring).
+    """
+    from .sweep.report import sweep_report
+
+    path = sweep_report(args.store, args.out, command=args.command_line)
+    print(f"wrote {path}")
+    return 0
+
+
+def _add_sweep_commands(sub: Any) -> None:
+    """The ``sweep`` and ``sweep-report`` subcommands."""
+    w = sub.add_parser("sweep", help="run many variants of a scenario (grid, random, Latin hypercube, seeds) into one resumable Zarr store")
+    w.add_argument("spec", help="the sweep spec (.toml): base, seeds, [set], [[axes]], constraints (see README, Sweeps)")
+    w.add_argument("--out", metavar="STORE", help="the Zarr store to write (a new folder; an existing one only with --resume)")
+    w.add_argument("--resume", action="store_true", help="continue STORE: only its unfinished runs are computed (a changed spec is refused)")
+    w.add_argument("--dry-run", action="store_true", help="print the run count, the batches and the memory needed; run nothing")
+    w.add_argument("--analyze", action="store_true", help="the linear team analysis over the axes instead of simulations (fast stability maps)")
+    w.add_argument("--scheduler", metavar="ADDRESS", help="run the batches on this dask.distributed scheduler (the `distributed` extra)")
+    w.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: one per core)")
+    w.add_argument("--quiet", action="store_true", help="no progress bar (there is none when stderr is not a terminal)")
+    w.set_defaults(func=cmd_sweep)
+    r = sub.add_parser("sweep-report", help="metrics table, figures and report.html of a sweep store")
+    r.add_argument("store", help="a store written by `flatform sweep`")
+    r.add_argument("--out", metavar="DIR", help="output folder (default: STORE-report next to the store)")
+    r.set_defaults(func=cmd_sweep_report)
+
+
 def _add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--set",
@@ -917,6 +991,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--names", action="store_true", help="names only, one a line")
     s.add_argument("--examples", action="store_true", help="list the packaged example scenarios instead (run them as examples/NAME)")
     s.set_defaults(func=cmd_presets)
+    _add_sweep_commands(sub)
     return p
 
 

@@ -308,7 +308,7 @@ def parse_spec(
         if f == "sim.seed" and seeds is not None:
             raise spec_error(f"axes[{k}].field", "sim.seed is the seed axis already (seeds = ...); drop one of them", f, src)
         if f in fixed:
-            raise spec_error(f"axes[{k}].field", f"is also fixed in [set]; drop it from [set] or from the axes", f, src)
+            raise spec_error(f"axes[{k}].field", "is also fixed in [set]; drop it from [set] or from the axes", f, src)
     sampling = data.get("sampling", "grid")
     if sampling not in SAMPLINGS:
         raise spec_error("sampling", f"must be one of {', '.join(SAMPLINGS)}{did_you_mean(str(sampling), SAMPLINGS)}", sampling, src)

@@ -198,7 +198,7 @@ def _ensure_variables(path: str | os.PathLike, n_runs: int, chunk: int, rows: li
 
         new[TIME_SERIES_VARIABLE] = (("run", "time", "agent"), np.full((n_runs,) + series.shape[1:], np.nan))
     if new:
-        ds = xr.Dataset(new)
+        ds = xr.Dataset(new, attrs=dict(g.attrs))  # xarray rewrites the group's attributes: keep them
         if "formation_error_xy_m" in new:
             ds["formation_error_xy_m"].attrs.update({"units": "m", "long_name": "horizontal formation error (decimated)"})
         enc = {v: {"chunks": (chunk,) + ds[v].shape[1:]} for v in new}
@@ -245,9 +245,10 @@ def write_batch(path: str | os.PathLike, start: int, rows: list[dict[str, Any]],
 
         data[TIME_SERIES_VARIABLE] = (("run", "time", "agent"), series)
     region = {"run": slice(start, start + len(rows))}
-    xr.Dataset(data).to_zarr(path, region=region, safe_chunks=False, **_zarr_kwargs())
+    attrs = dict(g.attrs)  # xarray rewrites the group's attributes: keep them
+    xr.Dataset(data, attrs=attrs).to_zarr(path, region=region, safe_chunks=False, **_zarr_kwargs())
     # the done flags last: a run is done only once its metrics are in
-    xr.Dataset({"done": ("run", np.ones(len(rows), dtype=np.int8))}).to_zarr(path, region=region, safe_chunks=False, **_zarr_kwargs())
+    xr.Dataset({"done": ("run", np.ones(len(rows), dtype=np.int8))}, attrs=attrs).to_zarr(path, region=region, safe_chunks=False, **_zarr_kwargs())
 
 
 def store_exists(path: str | os.PathLike) -> bool:
