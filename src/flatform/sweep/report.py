@@ -253,9 +253,7 @@ def sweep_report(store: str | os.PathLike, out: str | os.PathLike | None = None,
             if len(fields) >= 2 and _numeric(ds, fields[0]) and _numeric(ds, fields[1]) and n_done:
                 save_figure(_map(ds, fields, metric), tmp / "map.png")
                 figs.append(("map.png", f"{metric} over {fields[0]} x {fields[1]}, with the linear analysis' prediction"))
-            table = [
-                ["<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in [*fields, "runs", "completed", f"mean {metric}", "std", "min", "max"]) + "</tr>"]
-            ]
+            table = [["<tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in [*fields, "runs", "completed", f"mean {metric}", "std", "min", "max"]) + "</tr>"]]
             for r in rows[:MAX_TABLE_ROWS]:
                 cells = [r[f] for f in fields] + [r["runs"], r["completed"], r["mean"], r["std"], r["min"], r["max"]]
                 table.append(["<tr>" + "".join(f"<td>{_fmt(c)}</td>" for c in cells) + "</tr>"])
