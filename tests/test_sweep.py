@@ -277,8 +277,7 @@ def test_local_pool_dask_and_run_by_run_agree_exactly(tmp_path):
     pool = tmp_path / "pool.zarr"
     run_sweep(spec, pool, workers=2, progress=False)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, death_timeout=60) as cluster:
-        with distributed.Client(cluster, timeout=60) as client:
-            s = run_sweep(spec, tmp_path / "dask.zarr", client=client, progress=False)
+        s = run_sweep(spec, tmp_path / "dask.zarr", scheduler=cluster.scheduler_address, progress=False)
     assert s.workers == 2 and s.n_computed == 8
     a, b = xr.open_zarr(pool), xr.open_zarr(tmp_path / "dask.zarr")
     plan = plan_sweep(spec)
@@ -346,3 +345,15 @@ def test_sweep_report_writes_table_figures_and_html(tmp_path, capsys):
     v = ds["formation_error_rms_m"].values[:2]
     assert rows[0]["mean"] == pytest.approx(v.mean(), rel=1e-12)
     assert main(["sweep-report", str(tmp_path / "nope.zarr")]) == 2
+
+
+def test_unreachable_scheduler_is_one_line_exit_2(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("distributed")
+    from flatform.sweep import runner
+
+    monkeypatch.setattr(runner, "CONNECT_TIMEOUT_S", 1)
+    p = _write(tmp_path, _short(seeds=1, duration=1.0))
+    assert main(["sweep", str(p), "--out", str(tmp_path / "s.zarr"), "--scheduler", "tcp://127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--scheduler 'tcp://127.0.0.1:9': no Dask scheduler answered" in err
+    assert not (tmp_path / "s.zarr").exists()

@@ -34,6 +34,8 @@ __all__ = ["SweepSummary", "run_sweep", "default_workers", "connect"]
 
 #: seconds to wait for a Dask scheduler to answer
 CONNECT_TIMEOUT_S = 30
+#: modules the local pool's fork server imports before it forks the workers (no numba threads run there)
+FORKSERVER_PRELOAD = ("flatform.sim.engine", "flatform.sweep._worker")
 
 
 def default_workers() -> int:
@@ -138,7 +140,10 @@ def _local_pool(workers: int) -> Iterator[Any]:
     from concurrent.futures import ProcessPoolExecutor
 
     method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
+    ctx = mp.get_context(method)
+    if method == "forkserver":  # the server imports the simulator once; each worker is a fork of it
+        ctx.set_forkserver_preload(list(FORKSERVER_PRELOAD))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
     try:
         yield pool
     except BaseException:

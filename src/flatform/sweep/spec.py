@@ -287,7 +287,7 @@ def parse_spec(
         try:
             sc = sc.with_overrides(fixed)
         except ScenarioError as exc:
-            raise spec_error(f"set.{exc.field if getattr(exc, 'field', None) else ''}".rstrip("."), f"{exc}", source=src) from None
+            raise spec_error("set", f"{exc}", source=src) from None
     seeds: tuple[int, ...] | None = None
     if "seeds" in data:
         s = data["seeds"]

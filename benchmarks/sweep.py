@@ -1,0 +1,184 @@
+"""Speed of ``flatform sweep``: ``python benchmarks/sweep.py [--runs 500] [--rounds 3] [--json]``.
+
+Three measurements, each side by side in this one run (alternating, best of ``--rounds``),
+on the sec. 5.1 geometry and timing (``paper-simulation-stable/with-feedforward``: 4
+agents, 100 s, 1 kHz physics, 50 Hz control), one run per seed:
+
+- ``overhead``: the sweep machinery (spec, planning, run keys, Zarr store, region writes)
+  over the bare batch engine: ``run_sweep(workers=1)`` against a plain loop of
+  ``simulate_batch`` + ``Result.metrics()`` over the same batches, both in this process
+  (goal: at most 10 %); and the same with 2 workers: ``run_sweep(workers=2)`` against a
+  ``ProcessPoolExecutor`` of 2 processes mapping the same loop (pool start-up in both);
+- ``dask``: the same sweep on a ``distributed.LocalCluster`` (2 worker processes, 1 thread
+  each; the cluster is started and warmed with one tiny sweep first, as an existing cluster
+  would be) against the local pool (goal: within 20 %);
+- ``rate``: ``--runs`` runs on the local pool (one worker per core): runs/s, and how many
+  cores other processes used meanwhile (``/proc/stat``, as ``benchmarks/run.py``), and what
+  that extrapolates to for 10,000 runs (goal: under 5 minutes).
+
+It never asserts a time; it prints the numbers and which goal is met.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
+from run import _busy_s  # noqa: E402 - the one /proc/stat helper of the benchmarks
+
+BASE = "paper-simulation-stable/with-feedforward"
+
+
+def _spec(n_runs: int, batch_size: int | None = None):
+    from flatform.sweep import parse_spec
+
+    data = {"base": BASE, "seeds": n_runs, "set": {"sensors.position_noise_std": 0.005}}
+    if batch_size:
+        data["batch_size"] = batch_size
+    return parse_spec(data)
+
+
+def _bare_batch(scenarios):
+    from flatform.sim.engine import simulate_batch
+
+    res = simulate_batch(scenarios)
+    return [m["formation_error_rms_m"] for m in res.metrics()["runs"]]
+
+
+def _bare(plan, workers: int) -> float:
+    """The bare batch engine over the plan's batches (the Python loop a sweep replaces)."""
+    t0 = time.perf_counter()
+    batches = [plan.scenarios(b) for b in plan.batches]
+    if workers <= 1:
+        for b in batches:
+            _bare_batch(b)
+    else:
+        import multiprocessing as mp
+
+        with ProcessPoolExecutor(workers, mp_context=mp.get_context("forkserver")) as pool:
+            list(pool.map(_bare_batch, batches))
+    return time.perf_counter() - t0
+
+
+def _sweep(spec, workers: int | None = None, client=None) -> float:
+    from flatform.sweep import run_sweep
+
+    d = tempfile.mkdtemp(prefix="flatform-bench-sweep-")
+    try:
+        t0 = time.perf_counter()
+        run_sweep(spec, Path(d) / "s.zarr", workers=workers, client=client, progress=False)
+        return time.perf_counter() - t0
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def _cpu_s() -> float:
+    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
+
+
+def main(argv=None) -> int:
+    """Run the three measurements and print them (one JSON object last with ``--json``).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments.
+
+    Returns
+    -------
+    int
+        0.
+    """
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=500, help="runs of the rate case")
+    ap.add_argument("--overhead-runs", type=int, default=64, help="runs of the overhead and dask cases")
+    ap.add_argument("--rounds", type=int, default=3, help="alternating rounds; the best of each is kept")
+    ap.add_argument("--json", action="store_true", help="also print one JSON object as the last line")
+    args = ap.parse_args(argv)
+    from flatform.sweep import plan_sweep
+
+    out: dict = {"nproc": os.cpu_count(), "loadavg_at_start": os.getloadavg()[0]}
+    spec = _spec(args.overhead_runs, batch_size=16)
+    plan = plan_sweep(spec)
+    _bare(plan_sweep(_spec(2)), 1)  # compile / load the kernels in this process
+    best: dict[str, float] = {}
+    for _ in range(args.rounds):
+        for name, f in (
+            ("bare_1", lambda: _bare(plan, 1)),
+            ("sweep_1", lambda: _sweep(spec, 1)),
+            ("bare_2", lambda: _bare(plan, 2)),
+            ("sweep_2", lambda: _sweep(spec, 2)),
+        ):
+            best[name] = min(best.get(name, float("inf")), f())
+    out["overhead"] = {**best, "runs": plan.n_runs, "overhead_1": best["sweep_1"] / best["bare_1"] - 1, "overhead_2": best["sweep_2"] / best["bare_2"] - 1}
+    try:
+        import distributed
+    except ImportError:
+        out["dask"] = None
+    else:
+        with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+            with distributed.Client(cluster) as client:
+                _sweep(_spec(2), client=client)  # warm the workers (imports, kernel cache)
+                d: dict[str, float] = {}
+                for _ in range(args.rounds):
+                    d["pool"] = min(d.get("pool", float("inf")), _sweep(spec, 2))
+                    d["dask"] = min(d.get("dask", float("inf")), _sweep(spec, client=client))
+        out["dask"] = {**d, "ratio": d["dask"] / d["pool"]}
+    rspec = _spec(args.runs)
+    b0, c0, t0 = _busy_s(), _cpu_s(), time.perf_counter()
+    wall = _sweep(rspec)
+    b1, c1, t1 = _busy_s(), _cpu_s(), time.perf_counter()
+    others = None if b0 is None or b1 is None else max(0.0, ((b1 - b0) - (c1 - c0)) / (t1 - t0))
+    rate = args.runs / wall
+    cpu_per_run = (c1 - c0) / args.runs  # this process and its pool's workers
+    n_cores = os.cpu_count() or 1
+    out["rate"] = {
+        "runs": args.runs,
+        "wall_s": wall,
+        "runs_per_s": rate,
+        "others_cpu_cores": others,
+        "extrapolated_10000_s": 10000 / rate,
+        "cpu_s_per_run": cpu_per_run,
+        "extrapolated_10000_s_free_cores": 10000 * cpu_per_run / n_cores,
+    }
+    o, dk, r = out["overhead"], out["dask"], out["rate"]
+    print(f"machine: {out['nproc']} cores, load average at start {out['loadavg_at_start']:.2f}")
+    print(
+        f"overhead  {o['runs']} runs x 100 s, batches of 16: in this process sweep {o['sweep_1']:.2f} s vs bare simulate_batch+metrics "
+        f"{o['bare_1']:.2f} s ({100 * o['overhead_1']:+.1f} %); 2 processes sweep {o['sweep_2']:.2f} s vs bare pool {o['bare_2']:.2f} s "
+        f"({100 * o['overhead_2']:+.1f} %)  goal <= 10 %: {'met' if max(o['overhead_1'], o['overhead_2']) <= 0.10 else 'NOT met'}"
+    )
+    if dk is None:
+        print("dask      SKIP: distributed is not installed (pip install 'flatform[distributed]')")
+    else:
+        print(
+            f"dask      LocalCluster 2 workers {dk['dask']:.2f} s vs local pool {dk['pool']:.2f} s (ratio {dk['ratio']:.3f})  goal within 20 %: "
+            f"{'met' if dk['ratio'] <= 1.2 else 'NOT met'}"
+        )
+    oth = "n/a" if others is None else f"{others:.2f}"
+    print(
+        f"rate      {r['runs']} runs x 100 s on {os.cpu_count()} workers: {r['wall_s']:.1f} s, {r['runs_per_s']:.2f} runs/s "
+        f"(other processes used {oth} cores meanwhile); 10,000 runs at this rate: {r['extrapolated_10000_s'] / 60:.1f} min  goal < 5 min: "
+        f"{'met' if r['extrapolated_10000_s'] < 300 else 'NOT met'} at this load"
+    )
+    print(
+        f"          CPU time {r['cpu_s_per_run'] * 1e3:.1f} ms per run (sweep process and workers): 10,000 runs on {n_cores} free cores "
+        f"would take {r['extrapolated_10000_s_free_cores'] / 60:.1f} min (if the CPU time per run stays as measured under this load)"
+    )
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
