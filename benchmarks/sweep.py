@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import shutil
 import sys
 import tempfile
@@ -81,9 +80,47 @@ def _sweep(spec, workers: int | None = None, client=None) -> float:
         shutil.rmtree(d, ignore_errors=True)
 
 
-def _cpu_s() -> float:
-    s, c = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return s.ru_utime + s.ru_stime + c.ru_utime + c.ru_stime
+class _TreeCPU:
+    """CPU seconds of this process and all its descendants (the pool's workers are children of
+    its fork server, which ``RUSAGE_CHILDREN`` does not see): psutil, polled every 0.2 s."""
+
+    def __init__(self) -> None:
+        import threading
+
+        import psutil
+
+        self._me = psutil.Process()
+        self._seen: dict[int, float] = {}
+        self._stop = threading.Event()
+        self._t = threading.Thread(target=self._poll, daemon=True)
+
+    def _sample(self) -> None:
+        import psutil
+
+        for p in self._me.children(recursive=True):
+            try:
+                c = p.cpu_times()
+                self._seen[p.pid] = c.user + c.system
+            except psutil.Error:
+                pass
+
+    def _poll(self) -> None:
+        while not self._stop.wait(0.2):
+            self._sample()
+
+    def __enter__(self) -> "_TreeCPU":
+        c = self._me.cpu_times()
+        self._self0 = c.user + c.system
+        self._sample()
+        self._before = dict(self._seen)
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._t.join()
+        c = self._me.cpu_times()
+        self.cpu_s = (c.user + c.system - self._self0) + sum(v - self._before.get(k, 0.0) for k, v in self._seen.items())
 
 
 def main(argv=None) -> int:
@@ -104,11 +141,20 @@ def main(argv=None) -> int:
     ap.add_argument("--overhead-runs", type=int, default=64, help="runs of the overhead and dask cases")
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds; the best of each is kept")
     ap.add_argument("--json", action="store_true", help="also print one JSON object as the last line")
+    ap.add_argument("--rate-only", action="store_true", help="only the rate case")
     args = ap.parse_args(argv)
+    out: dict = {"nproc": os.cpu_count(), "loadavg_at_start": os.getloadavg()[0], "overhead": None, "dask": None}
+    spec = _spec(args.overhead_runs, batch_size=16)
+    if not args.rate_only:
+        _overhead_and_dask(args, spec, out)
+    _rate(args, out)
+    _print(out, args)
+    return 0
+
+
+def _overhead_and_dask(args, spec, out: dict) -> None:
     from flatform.sweep import plan_sweep
 
-    out: dict = {"nproc": os.cpu_count(), "loadavg_at_start": os.getloadavg()[0]}
-    spec = _spec(args.overhead_runs, batch_size=16)
     plan = plan_sweep(spec)
     _bare(plan_sweep(_spec(2)), 1)  # compile / load the kernels in this process
     best: dict[str, float] = {}
@@ -134,13 +180,17 @@ def main(argv=None) -> int:
                     d["pool"] = min(d.get("pool", float("inf")), _sweep(spec, 2))
                     d["dask"] = min(d.get("dask", float("inf")), _sweep(spec, client=client))
         out["dask"] = {**d, "ratio": d["dask"] / d["pool"]}
+
+
+def _rate(args, out: dict) -> None:
     rspec = _spec(args.runs)
-    b0, c0, t0 = _busy_s(), _cpu_s(), time.perf_counter()
-    wall = _sweep(rspec)
-    b1, c1, t1 = _busy_s(), _cpu_s(), time.perf_counter()
-    others = None if b0 is None or b1 is None else max(0.0, ((b1 - b0) - (c1 - c0)) / (t1 - t0))
+    with _TreeCPU() as tree:
+        b0, t0 = _busy_s(), time.perf_counter()
+        wall = _sweep(rspec)
+        b1, t1 = _busy_s(), time.perf_counter()
+    others = None if b0 is None or b1 is None else max(0.0, ((b1 - b0) - tree.cpu_s) / (t1 - t0))
     rate = args.runs / wall
-    cpu_per_run = (c1 - c0) / args.runs  # this process and its pool's workers
+    cpu_per_run = tree.cpu_s / args.runs  # this process and its pool's workers (start-up included)
     n_cores = os.cpu_count() or 1
     out["rate"] = {
         "runs": args.runs,
@@ -151,21 +201,28 @@ def main(argv=None) -> int:
         "cpu_s_per_run": cpu_per_run,
         "extrapolated_10000_s_free_cores": 10000 * cpu_per_run / n_cores,
     }
+
+
+def _print(out: dict, args) -> None:
     o, dk, r = out["overhead"], out["dask"], out["rate"]
+    n_cores = os.cpu_count() or 1
     print(f"machine: {out['nproc']} cores, load average at start {out['loadavg_at_start']:.2f}")
-    print(
-        f"overhead  {o['runs']} runs x 100 s, batches of 16: in this process sweep {o['sweep_1']:.2f} s vs bare simulate_batch+metrics "
-        f"{o['bare_1']:.2f} s ({100 * o['overhead_1']:+.1f} %); 2 processes sweep {o['sweep_2']:.2f} s vs bare pool {o['bare_2']:.2f} s "
-        f"({100 * o['overhead_2']:+.1f} %)  goal <= 10 %: {'met' if max(o['overhead_1'], o['overhead_2']) <= 0.10 else 'NOT met'}"
-    )
-    if dk is None:
+    if o is not None:
+        print(
+            f"overhead  {o['runs']} runs x 100 s, batches of 16: in this process sweep {o['sweep_1']:.2f} s vs bare simulate_batch+metrics "
+            f"{o['bare_1']:.2f} s ({100 * o['overhead_1']:+.1f} %); 2 processes sweep {o['sweep_2']:.2f} s vs bare pool {o['bare_2']:.2f} s "
+            f"({100 * o['overhead_2']:+.1f} %)  goal <= 10 %: {'met' if max(o['overhead_1'], o['overhead_2']) <= 0.10 else 'NOT met'}"
+        )
+    if args.rate_only:
+        pass
+    elif dk is None:
         print("dask      SKIP: distributed is not installed (pip install 'flatform[distributed]')")
     else:
         print(
             f"dask      LocalCluster 2 workers {dk['dask']:.2f} s vs local pool {dk['pool']:.2f} s (ratio {dk['ratio']:.3f})  goal within 20 %: "
             f"{'met' if dk['ratio'] <= 1.2 else 'NOT met'}"
         )
-    oth = "n/a" if others is None else f"{others:.2f}"
+    oth = "n/a" if r["others_cpu_cores"] is None else f"{r['others_cpu_cores']:.2f}"
     print(
         f"rate      {r['runs']} runs x 100 s on {os.cpu_count()} workers: {r['wall_s']:.1f} s, {r['runs_per_s']:.2f} runs/s "
         f"(other processes used {oth} cores meanwhile); 10,000 runs at this rate: {r['extrapolated_10000_s'] / 60:.1f} min  goal < 5 min: "

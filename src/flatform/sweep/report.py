@@ -135,6 +135,16 @@ def _rebuild_spec(ds: Any) -> Any:
     return parse_spec(tomllib.loads(ds.attrs["spec"]), scenario=base, text=ds.attrs["spec"])
 
 
+def _value(v: Any) -> Any:
+    """A stored coordinate value as the scenario field takes it (lists and tables were stored as JSON)."""
+    if isinstance(v, (np.integer, np.floating)):
+        return v.item()
+    try:
+        return json.loads(str(v))
+    except ValueError:
+        return str(v)
+
+
 def _analysis_grid(ds: Any, fields: list[str], xs: np.ndarray, ys: np.ndarray) -> np.ndarray | None:
     """Spectral radius of the sampled team loop on the (xs, ys) grid, the other fields at their first value."""
     from .analysis import analysis_row
@@ -143,7 +153,7 @@ def _analysis_grid(ds: Any, fields: list[str], xs: np.ndarray, ys: np.ndarray) -
         spec = _rebuild_spec(ds)
     except Exception:  # noqa: BLE001 - a store of another version: no prediction drawn
         return None
-    first = {g: ds[g].values[0].item() for g in fields[2:]}
+    first = {g: _value(ds[g].values[0]) for g in fields[2:]}
     out = np.full((len(ys), len(xs)), np.nan)
     for j, y in enumerate(ys):
         for i, x in enumerate(xs):
