@@ -163,7 +163,7 @@ def _results(plan: SweepPlan, todo: list[Any], workers: int, client: Any) -> Ite
 
         futs = {client.submit(run_batch, plan.scenarios(b), ts, pure=False): b for b in todo}
         try:
-            for fut in as_completed(futs):
+            for fut in as_completed(futs, loop=client.loop):
                 yield futs[fut], fut.result()
         finally:
             client.cancel(list(futs))
