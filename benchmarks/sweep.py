@@ -22,6 +22,7 @@ It never asserts a time; it prints the numbers and which goal is met.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -184,11 +185,16 @@ def _overhead_and_dask(args, spec, out: dict) -> None:
 
 def _rate(args, out: dict) -> None:
     rspec = _spec(args.runs)
-    with _TreeCPU() as tree:
+    try:
+        tree = _TreeCPU()
+    except ImportError:  # psutil comes with the distributed extra
+        tree = contextlib.nullcontext()
+        tree.cpu_s = float("nan")
+    with tree:
         b0, t0 = _busy_s(), time.perf_counter()
         wall = _sweep(rspec)
         b1, t1 = _busy_s(), time.perf_counter()
-    others = None if b0 is None or b1 is None else max(0.0, ((b1 - b0) - tree.cpu_s) / (t1 - t0))
+    others = None if b0 is None or b1 is None or tree.cpu_s != tree.cpu_s else max(0.0, ((b1 - b0) - tree.cpu_s) / (t1 - t0))
     rate = args.runs / wall
     cpu_per_run = tree.cpu_s / args.runs  # this process and its pool's workers (start-up included)
     n_cores = os.cpu_count() or 1
