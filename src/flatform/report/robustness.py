@@ -60,13 +60,18 @@ class Axis(NamedTuple):
     label: str  #: x-axis label with unit
 
 
+#: the rotor plant with nothing but its drag (no motor lag, no speed limit): the wind acts through the drag on v - w
+_DRAG_ONLY = {"plant.kind": "rotors", "plant.motor_time_constant": 0.0, "plant.rotor_speed_max": float("inf")}
+#: the rotor plant reduced to eq. (3) (no lag, no limit, no drag), so that a mass factor is the only mismatch
+_RIGID_ONLY = {**_DRAG_ONLY, "plant.rotor_drag": [0.0, 0.0, 0.0], "plant.parasitic_drag": [0.0, 0.0, 0.0]}
+
 #: the axes (switch one on by giving its field a section in the scenario schema)
 AXES: tuple[Axis, ...] = (
     Axis("noise", ("sensors.position_noise_std",), (0.0, 0.005, 0.01, 0.02, 0.05), (0.0, 0.02), {}, "position noise std (m)"),
     Axis("loss", ("faults.packet_loss",), (0.0, 0.05, 0.1, 0.2, 0.3), (0.0, 0.2), {}, "packet loss probability"),
     Axis("delay", ("faults.delay_periods", "estimator.delay_periods"), (1, 2, 4, 8), (1, 4), {}, "message delay (control periods)"),
-    Axis("wind", ("wind.speed_6m",), (1.0, 4.0, 7.7, 15.4), (4.0, 15.4), {"wind.kind": "dryden"}, "Dryden W20, wind speed at 6 m (m/s)"),
-    Axis("mismatch", ("plant.mass_factor",), (0.8, 0.9, 1.0, 1.1, 1.2), (0.9, 1.1), {}, "plant mass / controller's mass"),
+    Axis("wind", ("wind.speed_6m",), (1.0, 4.0, 7.7, 15.4), (4.0, 15.4), {"wind.kind": "dryden", **_DRAG_ONLY}, "Dryden W20, wind speed at 6 m (m/s)"),
+    Axis("mismatch", ("plant.mass_factor",), (0.8, 0.9, 1.0, 1.1, 1.2), (0.9, 1.1), _RIGID_ONLY, "plant mass / controller's mass"),
 )
 
 _DISTRIBUTED = {"feedforward.mode": "distributed-reference"}
@@ -174,7 +179,7 @@ def robustness_scenarios(
 def _shape(sc: Any) -> tuple:
     s = sc.sim
     orders = sc.estimator.orders if sc.feedforward.mode == "distributed-reference" else None
-    return (sc.team.n_agents, s.duration, s.dt_physics, s.control_period, s.record_every, orders)
+    return (sc.team.n_agents, s.duration, s.dt_physics, s.control_period, s.record_every, orders, sc.plant.kind)  # a batch shares its plant kind
 
 
 def run_robustness(

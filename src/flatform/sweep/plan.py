@@ -178,10 +178,23 @@ def shape_of(sc: Scenario) -> tuple:
     -------
     tuple
         (n_agents, duration s, dt_physics s, control_period s, record_every, record_estimates,
-        tilt_limit_deg, parallel).
+        tilt_limit_deg, parallel, plant kind, estimated orders of the distributed-reference
+        mode or None).
     """
     s = sc.sim
-    return (sc.team.n_agents, s.duration, s.dt_physics, s.control_period, s.record_every, s.record_estimates, s.tilt_limit_deg, s.parallel)
+    orders = sc.estimator.orders if sc.feedforward.mode == "distributed-reference" else None
+    return (
+        sc.team.n_agents,
+        s.duration,
+        s.dt_physics,
+        s.control_period,
+        s.record_every,
+        s.record_estimates,
+        s.tilt_limit_deg,
+        s.parallel,
+        sc.plant.kind,
+        orders,
+    )
 
 
 def _canonical(v: Any) -> Any:
