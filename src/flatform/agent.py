@@ -139,6 +139,20 @@ NB_LEN = MSG_LEN + 3
 
 _OPTS = dict(cache=True, error_model="numpy")  # numpy error model: no divide-by-zero branch
 
+# ---- compile-time variants of the step ------------------------------------------------------
+# numba freezes module globals as constants, so a branch under a switch that is False is not
+# compiled at all. Here (and so in the public agent_step) every switch is on; the simulator
+# compiles copies of agent_step_inline with the features a team does not use switched off
+# (flatform.sim._driver.kernel_for), selected once per team, never per agent.
+#: the distributed reference estimator (feedforward mode FF_DISTRIBUTED)
+HAS_DIST = True
+#: the ideal feedforward oracle (FF_IDEAL)
+HAS_IDEAL = True
+#: the geometric SE(3) law (LAW_GEOMETRIC)
+HAS_GEOM = True
+#: the names of the switches, in the order the simulator's variants are keyed by
+SWITCHES = ("HAS_DIST", "HAS_IDEAL", "HAS_GEOM")
+
 
 @nb.njit(inline="always", **_OPTS)
 def _wrap(a):
@@ -433,7 +447,7 @@ def agent_step_inline(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, f
         _observer_axis(t, 0, gp0, gv0, par, Ad, Bd, Z, ff, z_used, saturate)
         _observer_axis(t, 1, gp1, gv1, par, Ad, Bd, Z, ff, z_used, saturate)
         _observer_axis(t, 2, gp2, gv2, par, Ad, Bd, Z, ff, z_used, saturate)
-    elif mode == FF_DISTRIBUTED:
+    elif HAS_DIST and mode == FF_DISTRIBUTED:
         neax = XI.shape[0]
         n_o = XI.shape[1]
         if k == 0 and lead < 0.5:  # the prior: own measured position - d_i0 and velocity, higher orders 0
@@ -461,7 +475,7 @@ def agent_step_inline(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, f
         for a in range(3):
             for o in range(5):
                 z_used[a, o] = 0.0
-        if mode == FF_IDEAL:  # the oracle: neighbours' true derivatives through eq. (30)
+        if HAS_IDEAL and mode == FF_IDEAL:  # the oracle: neighbours' true derivatives through eq. (30)
             for a in range(3):
                 for o in range(4):
                     acc = 0.0
@@ -507,7 +521,7 @@ def agent_step_inline(t, k, y, inbox, ref, par, Ad, Bd, Z, nb_der, u, msg, gp, f
     z3 = fz3 - k2z * (vz - fz2) - k1z * ezd
     z4 = fz4 - k2z * (z3 - fz3) - k1z * (vz - fz2)
     u0 = m * (vz + g) / (ct * cf)
-    if law == LAW_GEOMETRIC:  # body torques directly, no Euler-angle torque map
+    if HAS_GEOM and law == LAW_GEOMETRIC:  # body torques directly, no Euler-angle torque map
         u0, u1, u2, u3 = _geometric_law(
             y, sf, cf, st, ct, sp, cp, gp0, gp1, gp2, fx1, fx2, fx3, fx4, fy1, fy2, fy3, fy4, fz1, fz2, fz3, fz4, yd0, yd1, yd2, par
         )

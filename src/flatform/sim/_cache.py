@@ -7,13 +7,18 @@ import types
 import numba as nb
 
 
-def named_copy(f, name):
-    """``f`` under another ``__qualname__``.
+def named_copy(f, name, **constants):
+    """``f`` under another ``__qualname__``, optionally with some of its globals replaced.
 
     numba's on-disk cache names its files after the qualname and first line and keys the
     entries by signature and bytecode, not by the ``parallel`` flag: compiling the same
     function twice, serial and parallel, makes the two share one cache entry, and
     whichever was compiled first is then loaded for both (the parallel kernel ran serially).
+
+    ``constants`` build compile-time variants: numba freezes the globals a function reads
+    as constants, so a copy whose globals say ``HAS_DIST = False`` compiles without the
+    code under ``if HAS_DIST``. The cache key does not include globals either: ``name``
+    must differ for every set of ``constants``.
 
     Parameters
     ----------
@@ -21,13 +26,18 @@ def named_copy(f, name):
         A plain Python function.
     name : str
         The new ``__name__`` and ``__qualname__``.
+    **constants
+        Globals of the copy that differ from ``f``'s (the others are ``f``'s, as they are
+        now: a snapshot of ``f``'s module namespace when given).
 
     Returns
     -------
     function
-        Same code, globals, defaults and closure as ``f``.
+        Same code, defaults and closure as ``f``; the same globals, or a copy of them with
+        ``constants`` applied.
     """
-    g = types.FunctionType(f.__code__, f.__globals__, name, f.__defaults__, f.__closure__)
+    glob = {**f.__globals__, **constants} if constants else f.__globals__
+    g = types.FunctionType(f.__code__, glob, name, f.__defaults__, f.__closure__)
     g.__qualname__ = name
     g.__doc__ = f.__doc__
     return g
@@ -72,6 +82,36 @@ def dependency_fingerprint() -> str:
     return h.hexdigest()
 
 
+def cached_dispatchers(extra=()) -> list:
+    """Every dispatcher with an on-disk cache defined in the ``KERNEL_MODULES`` imported so far.
+
+    Parameters
+    ----------
+    extra : iterable of numba dispatchers
+        More dispatchers that no module attribute names (the driver's compile-time
+        variants, :data:`flatform.sim._driver.KERNELS`).
+
+    Returns
+    -------
+    list of numba dispatchers
+        The module-level ones first, then ``extra``; only those that cache to disk.
+    """
+    import sys
+
+    found = [
+        v
+        for name in KERNEL_MODULES
+        if name in sys.modules
+        for v in vars(sys.modules[name]).values()
+        if isinstance(v, nb.core.registry.CPUDispatcher) and v.py_func.__module__ == name
+    ]
+    out = []
+    for v in [*found, *extra]:
+        if type(getattr(v, "_cache", None)).__name__ == "FunctionCache" and all(v is not w for w in out):
+            out.append(v)
+    return out
+
+
 def flush_if_dependencies_changed(dispatchers=None, fingerprint: str | None = None) -> bool:
     """Drop the cached kernels when one of the sources compiled into them has changed.
 
@@ -89,8 +129,9 @@ def flush_if_dependencies_changed(dispatchers=None, fingerprint: str | None = No
     Parameters
     ----------
     dispatchers : list of numba dispatchers, optional
-        Default: every cached dispatcher of the ``KERNEL_MODULES`` already imported; the
-        stamp is kept in the first one's cache folder.
+        Default: :func:`cached_dispatchers` (every cached dispatcher of the
+        ``KERNEL_MODULES`` already imported); the stamp is kept in the first one's cache
+        folder.
     fingerprint : str, optional
         Default: :func:`dependency_fingerprint`.
 
@@ -99,20 +140,9 @@ def flush_if_dependencies_changed(dispatchers=None, fingerprint: str | None = No
     bool
         True if the caches were flushed.
     """
-    import sys
     from pathlib import Path
 
-    disps = (
-        dispatchers
-        if dispatchers is not None
-        else [
-            v
-            for name in KERNEL_MODULES
-            if name in sys.modules
-            for v in vars(sys.modules[name]).values()
-            if isinstance(v, nb.core.registry.CPUDispatcher) and v.py_func.__module__ == name and type(getattr(v, "_cache", None)).__name__ == "FunctionCache"
-        ]
-    )
+    disps = dispatchers if dispatchers is not None else cached_dispatchers()
     if not disps:
         return False
     fp = fingerprint if fingerprint is not None else dependency_fingerprint()

@@ -27,7 +27,7 @@ touches the same slot, so the chunks may run in parallel.
 
 from __future__ import annotations
 
-import sys
+import itertools
 
 import numba as nb
 import numpy as np
@@ -36,6 +36,9 @@ from .. import _jit
 from ..agent import (
     FF_DISTRIBUTED,
     FF_IDEAL,
+    HAS_DIST,
+    HAS_IDEAL,
+    LAW_GEOMETRIC,
     MSG_LEN,
     NB_LEN,
     NB_OFF,
@@ -45,13 +48,15 @@ from ..agent import (
     P_IXX,
     P_IYY,
     P_IZZ,
+    P_LAW,
     P_M,
     P_OFF,
     P_REF,
+    SWITCHES,
     agent_message,
     agent_step_inline,
 )
-from ._cache import KERNEL_MODULES, flush_if_dependencies_changed, named_copy
+from ._cache import cached_dispatchers, flush_if_dependencies_changed, named_copy
 from ._layout import CTRL_CHUNK, NROW, NUMBA_CACHE, NUMBA_OPTS, R_X, STATUS_RUNNING, W
 from ._physics import check_agent, gather_block, lanes, rk4_block, rk4_scalar, true_derivs
 
@@ -117,9 +122,7 @@ def _advance_impl(
     GP = np.empty((n, 3))
     FF = np.empty((n, 4, 3))
     ZREC = np.zeros((n, 3, 5))
-    # messages: every agent's of this period (MSG), and what each step writes (MSGOUT)
-    MSG = np.empty((n, MSG_LEN))
-    MSGOUT = np.empty((n, MSG_LEN))
+    MSGOUT = np.empty((n, MSG_LEN))  # what each step writes as its own message
     # per chunk of CTRL_CHUNK agents, a scratch inbox: agent i's neighbour rows (and their
     # true derivatives for the ideal oracle), gathered before its step
     maxdeg = 1
@@ -127,12 +130,12 @@ def _advance_impl(
         maxdeg = max(maxdeg, indptr[i + 1] - indptr[i])
     nchunks = (n + CTRL_CHUNK - 1) // CTRL_CHUNK
     INBOX = np.empty((nchunks, maxdeg, NB_LEN))
-    need_der = DER.shape[0] > 0
+    need_der = HAS_IDEAL and DER.shape[0] > 0
     INDER = np.empty((nchunks, maxdeg if need_der else 0, 5, 3))
     # the estimate parts of the neighbours' messages and their ages, per chunk
     n_ring = RING.shape[0]
-    ESTBOX = np.zeros((nchunks, maxdeg, XI.shape[1], XI.shape[2]))
-    AGEBOX = np.full((nchunks, maxdeg), -1, dtype=np.int64)
+    ESTBOX = np.zeros((nchunks, maxdeg if HAS_DIST else 0, XI.shape[1], XI.shape[2]))
+    AGEBOX = np.full((nchunks, maxdeg if HAS_DIST else 0), -1, dtype=np.int64)
     nblocks = (n + W - 1) // W
     # zeros, not empty: the stage updates sweep all W lanes, and lanes past the computed
     # ones must not hold garbage (subnormal garbage made whole runs 6x slower)
@@ -148,13 +151,10 @@ def _advance_impl(
                 for j in range(12):
                     MEAS[i, j] = X[i, j] + NOISE[step, i, j]
         # the ideal oracle: true derivatives of every agent under its held input
-        if DER.shape[0] > 0:
+        if need_der:
             for i in nb.prange(n):
                 if FROZEN[i] == 0:
                     true_derivs(X[i], U[i], P[i, P_M], P[i, P_IXX], P[i, P_IYY], P[i, P_IZZ], P[i, P_G], DER[i])
-        # the messages of this period (the same period's measurements: no link delay)
-        for i in nb.prange(n):
-            agent_message(MEAS[i], MSG[i])
         # each agent's step on what it may know
         for c in nb.prange(nchunks):
             box = INBOX[c]
@@ -169,15 +169,16 @@ def _advance_impl(
                     for jj in range(s, e):
                         j = indices[jj]
                         r = jj - s
-                        for q in range(MSG_LEN):
-                            box[r, q] = MSG[j, q]
+                        # neighbour j's message of this period, written straight into i's
+                        # row (no link delay: it is built from j's measurement of this period)
+                        agent_message(MEAS[j], box[r])
                         for a in range(3):
                             box[r, NB_OFF + a] = P[j, P_OFF + a]  # d_j0, known to i from the formation
                         if ideal:
                             for o in range(5):
                                 for a in range(3):
                                     dbox[r, o, a] = DER[j, o, a]
-                    dist = P[i, P_FF] == FF_DISTRIBUTED
+                    dist = HAS_DIST and P[i, P_FF] == FF_DISTRIBUTED
                     if dist:  # the neighbours' estimates, d periods late (the ring buffer)
                         d = int(P[i, P_EDELAY])
                         slot = (k - d) % n_ring
@@ -272,11 +273,67 @@ def _advance_impl(
     return status, n_steps, n_rec
 
 
-advance_serial = nb.njit(**NUMBA_OPTS)(named_copy(_advance_impl, "advance_serial"))
-advance_parallel = nb.njit(parallel=True, **NUMBA_OPTS)(named_copy(_advance_impl, "advance_parallel"))
+# ---- compile-time variants ------------------------------------------------------------------
+def _variant(parallel, switches):
+    """The driver compiled with the agent step's optional features switched as ``switches``.
+
+    Parameters
+    ----------
+    parallel : bool
+        numba's ``parallel`` (the ``prange`` loops split over the cores).
+    switches : tuple of bool
+        One per name of :data:`flatform.agent.SWITCHES`.
+
+    Returns
+    -------
+    numba dispatcher
+        Named ``advance_{serial|parallel}[_no_dist][_no_ideal][_no_geom]`` (one cache
+        entry per variant: numba's cache key does not see globals).
+    """
+    flags = dict(zip(SWITCHES, switches))
+    suffix = "".join("_no_" + name[4:].lower() for name, on in flags.items() if not on)
+    name = ("advance_parallel" if parallel else "advance_serial") + suffix
+    step = agent_step_inline
+    if suffix:  # the agent step with the same features off, inlined into this variant
+        step = nb.njit(inline="always", **NUMBA_OPTS)(named_copy(agent_step_inline.py_func, "agent_step_inline" + suffix, **flags))
+    impl = named_copy(_advance_impl, name, agent_step_inline=step, **flags)
+    return nb.njit(parallel=parallel, **NUMBA_OPTS)(impl) if parallel else nb.njit(**NUMBA_OPTS)(impl)
+
+
+#: every variant, keyed by (parallel, switches); created at import (compiled at first call),
+#: so that the dependency flush below reaches all of them
+KERNELS = {(par, sw): _variant(par, sw) for par in (False, True) for sw in itertools.product((True, False), repeat=len(SWITCHES))}
+#: all features on (any team)
+advance_serial = KERNELS[False, (True,) * len(SWITCHES)]
+advance_parallel = KERNELS[True, (True,) * len(SWITCHES)]
+
+
+def kernel_for(P, parallel):
+    """The variant for a team: only the features some agent of it uses are compiled in.
+
+    Chosen once per team (or batch) by the simulator, never per agent in the loop.
+
+    Parameters
+    ----------
+    P : ndarray, shape (N, NP)
+        The team's parameter rows (``flatform.agent.P_*``).
+    parallel : bool
+        The parallel kernel (both cores) or the serial one.
+
+    Returns
+    -------
+    numba dispatcher
+        A driver with the signature of :func:`_advance_impl`.
+    """
+    need = {
+        "HAS_DIST": bool(np.any(P[:, P_FF] == FF_DISTRIBUTED)),
+        "HAS_IDEAL": bool(np.any(P[:, P_FF] == FF_IDEAL)),
+        "HAS_GEOM": bool(np.any(P[:, P_LAW] == LAW_GEOMETRIC)),
+    }
+    return KERNELS[bool(parallel), tuple(need[name] for name in SWITCHES)]
 
 
 if NUMBA_CACHE:
-    flush_if_dependencies_changed()
+    flush_if_dependencies_changed(cached_dispatchers(KERNELS.values()))
 # every cached kernel dispatcher, so that a damaged cache entry can be healed (flatform._jit)
-_jit.register(*[v for name in KERNEL_MODULES if name in sys.modules for v in vars(sys.modules[name]).values() if isinstance(v, nb.core.registry.CPUDispatcher)])
+_jit.register(*cached_dispatchers(KERNELS.values()))

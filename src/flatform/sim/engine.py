@@ -211,7 +211,7 @@ class Simulator:
         rngs = [np.random.default_rng([b.scenario.sim.seed, 2]) for b in self.built] if noisy else []
         tilt_cos = math.cos(math.radians(s0.tilt_limit_deg))
         par = s0.parallel == "on" or (s0.parallel == "auto" and N >= PARALLEL_MIN_AGENTS)
-        kernel = _driver.advance_parallel if par else _driver.advance_serial
+        kernel = _driver.kernel_for(P, par)
         chunk = max(1, min(self.n_steps, CHUNK_AGENT_STEPS // max(N * self.n_sub, 1)))
         if noisy:
             chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 12 * 8)))
