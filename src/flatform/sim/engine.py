@@ -11,24 +11,19 @@ Two backends run the same equations:
 
 from __future__ import annotations
 
-import math
 import os
-import time as _time
 from typing import Sequence
 
 import numpy as np
 
-from .. import _jit, _memory
-from .. import agent as A
-from .._progress import Progress
+from .. import _memory
 from ..control.base import Controller
 from ..errors import ParameterError
-from ..results import ExitStatus, Result
+from ..results import Result
 from ..scenario import BuiltScenario, Scenario
-from . import _driver
-from ._layout import LANE_QUANTUM, STATUS_DIVERGED_NONFINITE, STATUS_RUNNING
+from .numba_backend import Budget, CompiledRun
 from .numpy_backend import run_numpy, true_position_derivatives
-from .setup import noise_std, team_arrays
+from .setup import noise_std
 
 __all__ = ["Simulator", "simulate", "simulate_batch", "true_position_derivatives"]
 
@@ -150,8 +145,8 @@ class Simulator:
         if why is not None:
             raise ParameterError(f"{why}, or stream to disk with Simulator(..., stream_to='run.nc')")
 
-    def _run_numba(self):
-        """Compiled backend: set up the kernel's arrays, call it in chunks, assemble the Result.
+    def _run_numba(self) -> Result:
+        """Compiled backend: :class:`~flatform.sim.numba_backend.CompiledRun` with this simulator's policy.
 
         Memory: records are kept every ``sim.record_every`` control periods only (the
         record arrays hold ``n_steps // record_every + 2`` samples; ``sim.record_estimates
@@ -171,225 +166,18 @@ class Simulator:
         the same bits as alone: the kernel returns at the failure and is called again on the
         rest of the chunk and its noise. The Result holds each run's status, reason and
         ``t_end`` (see :mod:`flatform.results`).
+
+        Returns
+        -------
+        Result
+            The run's records and exit status.
         """
-        from ..results import make_result
-
-        n, R = self.n_agents, self.n_runs
-        N = n * R
+        N = self.n_agents * self.n_runs
         self._check_memory(N)  # before anything large is allocated (the reference samples first)
-        team = team_arrays(self.built, self.n_steps, self.dt_ctrl)
-        P, AD, BD, X, indptr_a, indices_a, REF = team.P, team.AD, team.BD, team.X0.copy(), team.indptr, team.indices, team.REF
-        U = np.zeros((N, 4))
-        U[:, 0] = P[:, A.P_M] * P[:, A.P_G]
-        Z = np.zeros((N, 3, 5))
-        # the distributed reference estimator's memories and the ring buffer of its messages
-        XI = np.zeros((N,) + tuple(team.est_shape))
-        RING = np.zeros((team.max_delay + 1, N) + tuple(team.est_shape))
-        need_der = np.any(P[:, A.P_FF] == A.FF_IDEAL)
-        DER = np.zeros((N if need_der else 0, 5, 3))
-        s0 = self.scenarios[0].sim
-        rec_every = s0.record_every
-        rec_est = s0.record_estimates
-        n_rec_total = (self.n_steps - 1) // rec_every + 1 + 1  # + final state
-        rec_bytes = N * 8 * (12 + 4 + 3 + (12 + 15 if rec_est else 0))  # one record
-        stream_to = self.stream_to
-        if stream_to is None:
-            cap = n_rec_total
-        else:
-            from ..results import RecordStream
-
-            cap = max(1, min(n_rec_total, STREAM_CHUNK_BYTES // rec_bytes))  # records held in memory
-            stream = RecordStream(stream_to, self)
-        REC_X = np.empty((cap, N, 12))
-        REC_U = np.empty((cap, N, 4))
-        REC_GP = np.empty((cap, N, 3))
-        REC_FF = np.empty((cap if rec_est else 1, N, 4, 3))
-        REC_Z = np.empty((cap if rec_est else 1, N, 3, 5))
-        FAIL = np.zeros(N, dtype=np.int64)
-        std = np.stack([noise_std(b.scenario) for b in self.built])  # (R, 12)
-        noisy = bool(np.any(std > 0))
-        rngs = [np.random.default_rng([b.scenario.sim.seed, 2]) for b in self.built] if noisy else []
-        tilt_cos = math.cos(math.radians(s0.tilt_limit_deg))
-        par = s0.parallel == "on" or (s0.parallel == "auto" and N >= PARALLEL_MIN_AGENTS)
-        kernel = _driver.kernel_for(P, par)
-        chunk = max(1, min(self.n_steps, CHUNK_AGENT_STEPS // max(N * self.n_sub, 1)))
-        if noisy:
-            chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 12 * 8)))
-        if stream_to is not None:
-            chunk = max(1, min(chunk, cap * rec_every))  # at most cap records per call
-        k = 0
-        written = 0  # records in REC_* (since the last flush when streaming)
-        flushed = 0  # records already in the stream
-        gp_last = ff_last = z_last = None  # last flushed record (streaming)
-        status = ExitStatus.COMPLETED
-        reason = ""
-        # per run of a batch: a diverged run freezes (FROZEN) while the others go on
-        FROZEN = np.zeros(N, dtype=np.int64)
-        run_status = [ExitStatus.COMPLETED] * R
-        run_reason = [""] * R
-        run_t_end = [self.n_steps * self.dt_ctrl] * R
-        bar = Progress(self.n_steps, self.progress)
-        t_wall = _time.perf_counter()
-
-        def flush() -> None:
-            nonlocal written, flushed, gp_last, ff_last, z_last
-            if written:
-                times = np.arange(flushed, flushed + written) * rec_every * self.dt_ctrl
-                stream.append(
-                    times, REC_X[:written], REC_U[:written], REC_GP[:written], REC_FF[:written] if rec_est else None, REC_Z[:written] if rec_est else None
-                )
-                gp_last = REC_GP[written - 1].copy()
-                if rec_est:
-                    ff_last, z_last = REC_FF[written - 1].copy(), REC_Z[written - 1].copy()
-                flushed += written
-                written = 0
-
-        def why(code: int) -> str:
-            return "non-finite state" if code == STATUS_DIVERGED_NONFINITE else f"tilt beyond {s0.tilt_limit_deg} deg"
-
-        try:
-            stop = False
-            while k < self.n_steps and not stop:
-                m = min(chunk, self.n_steps - k)
-                if noisy:
-                    NOISE = np.concatenate([rngs[r].standard_normal((m, n, 12)) * std[r] for r in range(R)], axis=1)
-                else:
-                    NOISE = np.zeros((0, N, 12))
-                off = 0  # steps of this chunk done (a failure returns early; the rest of its noise is kept)
-                while off < m:
-                    code, done, nrec = _jit.call_healing(
-                        kernel,
-                        k,
-                        m - off,
-                        self.n_sub,
-                        self.dt,
-                        self.dt_ctrl,
-                        X,
-                        U,
-                        Z,
-                        DER,
-                        P,
-                        indptr_a,
-                        indices_a,
-                        AD,
-                        BD,
-                        REF,
-                        XI,
-                        RING,
-                        team.SRC,
-                        team.PHI,
-                        NOISE[off:] if noisy else NOISE,
-                        rec_every,
-                        0,
-                        REC_X[written:],
-                        REC_U[written:],
-                        REC_GP[written:],
-                        REC_FF[written:] if rec_est else REC_FF,
-                        REC_Z[written:] if rec_est else REC_Z,
-                        rec_est,
-                        tilt_cos,
-                        FAIL,
-                        n < LANE_QUANTUM,
-                        FROZEN,
-                    )
-                    written += nrec
-                    k += done
-                    off += done
-                    if stream_to is not None:
-                        flush()
-                    bar.update(k)
-                    if code == STATUS_RUNNING:
-                        continue
-                    bad = np.flatnonzero(FAIL * (1 - FROZEN))
-                    if R == 1:
-                        status = ExitStatus.DIVERGED
-                        reason = f"{why(code)} at t = {k * self.dt_ctrl:.3f} s (agents {[(int(b) % n) for b in bad[:8]]} of run(s) {sorted(set(int(b) // n for b in bad))})"
-                        run_status[0], run_reason[0], run_t_end[0] = status, reason, k * self.dt_ctrl
-                        stop = True
-                        break
-                    for r in sorted(set(int(b) // n for b in bad)):
-                        mine = bad[bad // n == r]
-                        run_status[r] = ExitStatus.DIVERGED
-                        run_reason[r] = f"{why(int(FAIL[mine[-1]]))} at t = {k * self.dt_ctrl:.3f} s (agents {[(int(b) % n) for b in mine[:8]]})"
-                        run_t_end[r] = k * self.dt_ctrl
-                        FROZEN[r * n : (r + 1) * n] = 1
-                    if FROZEN.all():
-                        stop = True
-                        break
-        except KeyboardInterrupt:
-            status = ExitStatus.INTERRUPTED
-            reason = f"interrupted at t = {k * self.dt_ctrl:.3f} s"
-            for r in range(R):
-                if run_status[r] == ExitStatus.COMPLETED:
-                    run_status[r], run_reason[r], run_t_end[r] = status, reason, k * self.dt_ctrl
-        except BaseException:
-            if stream_to is not None:
-                stream.abort()
-            raise
-        finally:
-            bar.close()
-        if R > 1 and status != ExitStatus.INTERRUPTED:
-            div = [r for r in range(R) if run_status[r] == ExitStatus.DIVERGED]
-            if div:
-                status = ExitStatus.DIVERGED
-                reason = "; ".join(f"run {r}: {run_reason[r]}" for r in div)
-        runs = (run_status, run_reason, run_t_end) if R > 1 else None
-        if R > 1 and FROZEN.any():  # the final state sample of a frozen run is NaN too
-            X = X.copy()
-            U = U.copy()
-            X[FROZEN != 0] = np.nan
-            U[FROZEN != 0] = np.nan
-        t_end = k * self.dt_ctrl
-        if stream_to is not None:
-            # the final state sample (its input row is the last applied input)
-            if flushed == 0 or (flushed - 1) * rec_every * self.dt_ctrl != t_end:
-                # it has no control update: guidance, feedforward and estimate are held from the last record
-                gpl = gp_last.copy() if gp_last is not None else np.full((N, 3), np.nan)
-                gpl[FROZEN != 0] = np.nan
-                ffl = zl = None
-                if rec_est:
-                    ffl = ff_last.copy() if ff_last is not None else np.full((N, 4, 3), np.nan)
-                    zl = z_last.copy() if z_last is not None else np.full((N, 3, 5), np.nan)
-                    ffl[FROZEN != 0] = np.nan
-                    zl[FROZEN != 0] = np.nan
-                stream.append(np.array([t_end]), X[None], U[None], gpl[None], ffl[None] if rec_est else None, zl[None] if rec_est else None)
-            wall = _time.perf_counter() - t_wall
-            return stream.finish(status, reason, wall, runs)
-        wall = _time.perf_counter() - t_wall
-        # final state sample (its input row is the last applied input)
-        REC_X[written] = X
-        REC_U[written] = U
-        # it has no control update: guidance, feedforward and estimate are held from the last record
-        # (a frozen run of a batch stays NaN)
-        REC_GP[written] = REC_GP[written - 1] if written else np.nan
-        if rec_est:
-            REC_FF[written] = REC_FF[written - 1] if written else np.nan
-            REC_Z[written] = REC_Z[written - 1] if written else np.nan
-        if R > 1 and FROZEN.any():
-            REC_GP[written][FROZEN != 0] = np.nan
-            if rec_est:
-                REC_FF[written][FROZEN != 0] = np.nan
-                REC_Z[written][FROZEN != 0] = np.nan
-        written += 1
-        times = np.concatenate([np.arange(written - 1) * rec_every * self.dt_ctrl, [t_end]])
-        if written >= 2 and times[-1] == times[-2]:
-            times = times[:-1]
-            written -= 1
-        ff = REC_FF[:written] if rec_est else None
-        z = REC_Z[:written] if rec_est else None
-        return make_result(
-            self,
-            times,
-            REC_X[:written],
-            REC_U[:written],
-            REC_GP[:written],
-            ff,
-            z,
-            status,
-            reason,
-            wall,
-            runs,
-        )
+        mode = self.scenarios[0].sim.parallel
+        parallel = mode == "on" or (mode == "auto" and N >= PARALLEL_MIN_AGENTS)
+        budget = Budget(chunk_agent_steps=CHUNK_AGENT_STEPS, noise_chunk_bytes=NOISE_CHUNK_BYTES, stream_chunk_bytes=STREAM_CHUNK_BYTES)
+        return CompiledRun(self, parallel, budget).run()
 
     # ---------------------------------------------------------------------------------
     def _run_numpy(self) -> Result:
