@@ -5,15 +5,26 @@ batch of independent runs is one big team whose graph is the disjoint union of t
 graphs (agents never see another run), so batching over runs and over agents is the same
 loop.
 
-Control (once per control period): first every agent's message of the period
-(:func:`flatform.agent.agent_message`, from its measurement: no link delay), then, agent
-by agent in chunks of ``CTRL_CHUNK`` (one scratch inbox per chunk, allocation-free), agent
-i's neighbour rows (their messages and the offsets d_j0 it knows) are gathered through the
-CSR graph and :func:`flatform.agent.agent_step_inline` runs on exactly what agent i may
-know: its measurement, those rows, r(t) if it is a leader, its parameter row and its
-observer memory. The one exception is the ``ideal`` feedforward mode, an oracle that reads
-the neighbours' true derivatives (an upper bound, documented). Physics: see
+Control (once per control period), agent by agent in chunks of ``CTRL_CHUNK`` (one scratch
+inbox per chunk, allocation-free): agent i's neighbour rows are filled through the CSR
+graph, each with neighbour j's message of the period (:func:`flatform.agent.agent_message`
+of j's measurement, written straight into i's row: there is no link delay, so the message
+is built where it is read, with no pass over a message array) and the offset d_j0 agent i
+knows; then :func:`flatform.agent.agent_step_inline` runs on exactly what agent i may know:
+its measurement, those rows, r(t) if it is a leader, its parameter row and its observer
+memory. The one exception is the ``ideal`` feedforward mode, an oracle that reads the
+neighbours' true derivatives (an upper bound, documented). Physics: see
 :mod:`flatform.sim._physics`.
+
+Compile-time variants (:data:`KERNELS`, :func:`kernel_for`): the driver and the agent step
+it inlines are compiled once per set of the agent step's switches
+(:data:`flatform.agent.SWITCHES`: the distributed reference estimator, the ideal oracle,
+the SE(3) law), each a named copy whose globals hold the switches as constants, so the code
+of a feature no agent of the team uses is not in its kernel. The simulator picks the variant
+once per team (or batch). A new optional feature (say per-link delay and loss) is one more
+switch: its code under ``if HAS_X:`` in the agent step or here, ``HAS_X = True`` in
+:mod:`flatform.agent`, and its test in :func:`kernel_for`; the teams without it run a kernel
+without its code.
 
 Distributed reference estimator (``feedforward.mode = "distributed-reference"``): each
 agent's estimate message c_i(k) goes into a ring buffer ``RING`` of the last
@@ -325,11 +336,8 @@ def kernel_for(P, parallel):
     numba dispatcher
         A driver with the signature of :func:`_advance_impl`.
     """
-    need = {
-        "HAS_DIST": bool(np.any(P[:, P_FF] == FF_DISTRIBUTED)),
-        "HAS_IDEAL": bool(np.any(P[:, P_FF] == FF_IDEAL)),
-        "HAS_GEOM": bool(np.any(P[:, P_LAW] == LAW_GEOMETRIC)),
-    }
+    ff, law = P[:, P_FF], P[:, P_LAW]
+    need = {"HAS_DIST": bool((ff == FF_DISTRIBUTED).any()), "HAS_IDEAL": bool((ff == FF_IDEAL).any()), "HAS_GEOM": bool((law == LAW_GEOMETRIC).any())}
     return KERNELS[bool(parallel), tuple(need[name] for name in SWITCHES)]
 
 
