@@ -1,12 +1,13 @@
 """Side-by-side speed of two source trees: ``python benchmarks/ab.py OLD_SRC NEW_SRC [--rounds 3]``.
 
 Each round runs one fresh child process per tree (alternating, so both see the same machine),
-each timing three cases (best of several calls); the best per tree over the rounds and the
+each timing four cases (best of several calls); the best per tree over the rounds and the
 ratios new/old are printed. ``OLD_SRC`` is e.g. the ``src`` folder of a worktree of an older
 commit (``git worktree add --detach /tmp/old COMMIT``). Cases:
 
 - ``circle_e2e_s``: one Crazyflie on a 2 m circle for 10 s, ``simulate()`` end to end (the
   vs-RotorPy case of ``run.py``);
+- ``circle_loop_s``: the same run's compiled loop only (the Result's ``wall_time_s``);
 - ``ring1000_ns_per_agent_step``: 1,000 agents on a ring, 2 s, serial;
 - ``paper_sim_100s_s``: the sec. 5.1 preset (4 agents, 100 s).
 
@@ -56,7 +57,9 @@ def best(f, k):
 
 run(circle); run(ring.with_overrides({"sim.duration": 0.04})); run(paper)
 gc.collect(); gc.freeze()
+loop = min(float(run(circle).dataset.attrs["wall_time_s"]) for _ in range(30))  # the compiled loop only
 print(json.dumps({"circle_e2e_s": best(lambda: run(circle), 30),
+                  "circle_loop_s": loop,
                   "ring1000_ns_per_agent_step": best(lambda: run(ring), 3) / (1000 * 2000) * 1e9,
                   "paper_sim_100s_s": best(lambda: run(paper), 5)}))
 """
