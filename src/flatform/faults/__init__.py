@@ -15,12 +15,14 @@ docs/FAULTS.md describes the model.
 from __future__ import annotations
 
 from .links import LinkDraws, ge_stationary_loss
-from .plan import FaultPlan, link_table
+from .plan import FaultPlan, fault_attrs, fault_plan, link_table
 from .sensors import SensorDraws, group12, quantize
 from .timeline import MODE_FALL, MODE_HOLD, MODE_LAND, MODE_NORMAL, Timeline
 
 __all__ = [
     "FaultPlan",
+    "fault_attrs",
+    "fault_plan",
     "LinkDraws",
     "SensorDraws",
     "Timeline",

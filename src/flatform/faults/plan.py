@@ -234,3 +234,50 @@ class FaultPlan:
             ev, msgs = reps[0] if reps[0] is not None else ([], {})
             return {"fault_events": json.dumps(ev), "fault_messages": json.dumps(msgs)}
         return {"fault_runs": json.dumps([None if x is None else {"events": x[0], "messages": x[1]} for x in reps])}
+
+
+def fault_plan(built: Sequence[Any], dt_ctrl: float) -> "FaultPlan | None":
+    """The batch's fault plan, or None when no run has a ``faults`` section (the fault-free path).
+
+    Parameters
+    ----------
+    built : sequence of BuiltScenario
+        The runs of the batch.
+    dt_ctrl : float
+        Control period, s.
+
+    Returns
+    -------
+    FaultPlan or None
+    """
+    if all(b.scenario.faults is None for b in built):
+        return None
+    return FaultPlan(built, dt_ctrl)
+
+
+def fault_attrs(plan: "FaultPlan | None", n_agents: int, t_end: Sequence[float], diverged: Sequence[bool], fail: np.ndarray) -> dict[str, str]:
+    """The runs' fault events and message counts as dataset attributes; a divergence is an event too.
+
+    Parameters
+    ----------
+    plan : FaultPlan or None
+        From :func:`fault_plan` (None: no attributes).
+    n_agents : int
+        Agents per run.
+    t_end : sequence of float
+        Each run's end time, s.
+    diverged : sequence of bool
+        Each run diverged.
+    fail : ndarray of int64, shape (n_runs * n_agents,)
+        The kernel's per-agent failure codes (non-zero: the agents of the divergence event).
+
+    Returns
+    -------
+    dict of str to str
+        :meth:`FaultPlan.attrs`; {} without a plan.
+    """
+    if plan is None:
+        return {}
+    n = n_agents
+    plan.divergences = [(r, float(t_end[r]), [int(i) for i in np.flatnonzero(fail[r * n : (r + 1) * n])]) for r in range(len(t_end)) if diverged[r]]
+    return plan.attrs(t_end)

@@ -11,26 +11,20 @@ Two backends run the same equations:
 
 from __future__ import annotations
 
-import math
 import os
-import time as _time
 from typing import Sequence
 
 import numpy as np
 
-from .. import _jit, _memory
-from .. import agent as A
-from .._progress import Progress
+from .. import _memory
 from ..control.base import Controller
 from ..errors import ParameterError
-from ..results import ExitStatus, Result
+from ..results import Result
 from ..scenario import BuiltScenario, Scenario
-from . import _driver, _driver_faults
-from ._layout import LANE_QUANTUM, STATUS_DIVERGED_NONFINITE, STATUS_RUNNING
-from ._plant import plant_arrays
 from .auto_step import resolve_built
+from .numba_backend import Budget, CompiledRun
 from .numpy_backend import run_numpy, true_position_derivatives
-from .setup import noise_std, team_arrays, wind_chunk, wind_fields
+from .setup import noise_std
 
 __all__ = ["Simulator", "simulate", "simulate_batch", "true_position_derivatives"]
 
@@ -152,16 +146,19 @@ class Simulator:
         n_rec = (self.n_steps - 1) // s0.record_every + 2
         if self.stream_to is not None:
             n_rec = min(n_rec, max(1, STREAM_CHUNK_BYTES // (N * 8 * _memory.RECORD_FLOATS)))
+        # small runs are not worth reading /proc for (nor the noise settings: the bound counts a noise chunk)
+        if _memory.run_bytes(N, n_rec, s0.record_estimates, self.n_steps, self.n_runs, noise_chunk_bytes=NOISE_CHUNK_BYTES) <= RECORD_MEMORY_CHECK_BYTES:
+            return
         noisy = any(bool(np.any(noise_std(b.scenario) > 0)) for b in self.built)
         need = _memory.run_bytes(N, n_rec, s0.record_estimates, self.n_steps, self.n_runs, noise_chunk_bytes=NOISE_CHUNK_BYTES if noisy else 0)
         if need <= RECORD_MEMORY_CHECK_BYTES:
-            return  # small runs are not worth reading /proc for
+            return
         why = _memory.refusal(need, N, n_rec, self.n_steps, s0.record_every, RECORD_MEMORY_FRACTION)
         if why is not None:
             raise ParameterError(f"{why}, or stream to disk with Simulator(..., stream_to='run.nc')")
 
-    def _run_numba(self):
-        """Compiled backend: set up the kernel's arrays, call it in chunks, assemble the Result.
+    def _run_numba(self) -> Result:
+        """Compiled backend: :class:`~flatform.sim.numba_backend.CompiledRun` with this simulator's policy.
 
         Memory: records are kept every ``sim.record_every`` control periods only (the
         record arrays hold ``n_steps // record_every + 2`` samples; ``sim.record_estimates
@@ -181,282 +178,23 @@ class Simulator:
         the same bits as alone: the kernel returns at the failure and is called again on the
         rest of the chunk and its noise. The Result holds each run's status, reason and
         ``t_end`` (see :mod:`flatform.results`).
+
+        Returns
+        -------
+        Result
+            The run's records and exit status.
         """
-        from ..results import make_result
-
-        n, R = self.n_agents, self.n_runs
-        N = n * R
+        N = self.n_agents * self.n_runs
         self._check_memory(N)  # before anything large is allocated (the reference samples first)
-        team = team_arrays(self.built, self.n_steps, self.dt_ctrl)
-        P, AD, BD, X, indptr_a, indices_a, REF = team.P, team.AD, team.BD, team.X0.copy(), team.indptr, team.indices, team.REF
-        U = np.zeros((N, 4))
-        U[:, 0] = P[:, A.P_M] * P[:, A.P_G]
-        Z = np.zeros((N, 3, 5))
-        XR, PL, SAT = plant_arrays(self.built, U)  # the rotor plant (issue 14); no PL rows: the ideal plant
-        # the distributed reference estimator's memories and the ring buffer of its messages
-        XI = np.zeros((N,) + tuple(team.est_shape))
-        RING = np.zeros((team.max_delay + 1, N) + tuple(team.est_shape))
-        need_der = np.any(P[:, A.P_FF] == A.FF_IDEAL)
-        DER = np.zeros((N if need_der else 0, 5, 3))
-        s0 = self.scenarios[0].sim
-        rec_every = s0.record_every
-        rec_est = s0.record_estimates
-        n_rec_total = (self.n_steps - 1) // rec_every + 1 + 1  # + final state
-        rec_bytes = N * 8 * (12 + 4 + 3 + (12 + 15 if rec_est else 0))  # one record
-        stream_to = self.stream_to
-        if stream_to is None:
-            cap = n_rec_total
-        else:
-            from ..results import RecordStream
-
-            cap = max(1, min(n_rec_total, STREAM_CHUNK_BYTES // rec_bytes))  # records held in memory
-            stream = RecordStream(stream_to, self)
-        REC_X = np.empty((cap, N, 12))
-        REC_U = np.empty((cap, N, 4))
-        REC_GP = np.empty((cap, N, 3))
-        REC_FF = np.empty((cap if rec_est else 1, N, 4, 3))
-        REC_Z = np.empty((cap if rec_est else 1, N, 3, 5))
-        FAIL = np.zeros(N, dtype=np.int64)
-        std = np.stack([noise_std(b.scenario) for b in self.built])  # (R, 12)
-        noisy = bool(np.any(std > 0))
-        rngs = [np.random.default_rng([b.scenario.sim.seed, 2]) for b in self.built] if noisy else []
-        tilt_cos = math.cos(math.radians(s0.tilt_limit_deg))
-        par = s0.parallel == "on" or (s0.parallel == "auto" and N >= PARALLEL_MIN_AGENTS)
-        kernel = _driver.advance_parallel if par else _driver.advance_serial
-        chunk = max(1, min(self.n_steps, CHUNK_AGENT_STEPS // max(N * self.n_sub, 1)))
-        # ---- faults (issue 14): a separate kernel and its per-chunk arrays, only with a faults section ----
-        plan = self._fault_plan()
-        if plan is not None:
-            kernel = _driver_faults.advance_faults_parallel if par else _driver_faults.advance_faults_serial
-            fault_state = plan.kernel_state(P, X)  # MRING, MEAS, QSTEP, MEVERY, PW, GPM, LAND
-            chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 12 * 8)))
-        # ---- end faults ----
-        if noisy:
-            chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 12 * 8)))
-        # --- wind (flatform.wind): per-run fields, chunked like the noise; WIND goes to the kernel with the plant's drag
-        winds = self.wind if self.wind is not None else wind_fields(self.built, self.dt_ctrl)  # fresh per run: stateful generators
-        if winds is not None:
-            chunk = max(1, min(chunk, NOISE_CHUNK_BYTES // (N * 3 * 8)))
-        # --- end wind
-        if stream_to is not None:
-            chunk = max(1, min(chunk, cap * rec_every))  # at most cap records per call
-        k = 0
-        written = 0  # records in REC_* (since the last flush when streaming)
-        flushed = 0  # records already in the stream
-        gp_last = ff_last = z_last = None  # last flushed record (streaming)
-        status = ExitStatus.COMPLETED
-        reason = ""
-        # per run of a batch: a diverged run freezes (FROZEN) while the others go on
-        FROZEN = np.zeros(N, dtype=np.int64)
-        run_status = [ExitStatus.COMPLETED] * R
-        run_reason = [""] * R
-        run_t_end = [self.n_steps * self.dt_ctrl] * R
-        bar = Progress(self.n_steps, self.progress)
-        t_wall = _time.perf_counter()
-
-        def flush() -> None:
-            nonlocal written, flushed, gp_last, ff_last, z_last
-            if written:
-                times = np.arange(flushed, flushed + written) * rec_every * self.dt_ctrl
-                stream.append(
-                    times, REC_X[:written], REC_U[:written], REC_GP[:written], REC_FF[:written] if rec_est else None, REC_Z[:written] if rec_est else None
-                )
-                gp_last = REC_GP[written - 1].copy()
-                if rec_est:
-                    ff_last, z_last = REC_FF[written - 1].copy(), REC_Z[written - 1].copy()
-                flushed += written
-                written = 0
-
-        def why(code: int) -> str:
-            return "non-finite state" if code == STATUS_DIVERGED_NONFINITE else f"tilt beyond {s0.tilt_limit_deg} deg"
-
-        try:
-            stop = False
-            while k < self.n_steps and not stop:
-                m = min(chunk, self.n_steps - k)
-                if noisy:
-                    NOISE = np.concatenate([rngs[r].standard_normal((m, n, 12)) * std[r] for r in range(R)], axis=1)
-                else:
-                    NOISE = np.zeros((0, N, 12))
-                if plan is not None:
-                    AGE, MODE, SADD = plan.chunk(k, m)
-                WIND = wind_chunk(winds if PL.shape[0] else None, k, m, N)  # (m, N, 3) m/s, or (0, N, 3); only the rotor plant's drag reads it
-                off = 0  # steps of this chunk done (a failure returns early; the rest of its noise is kept)
-                while off < m:
-                    code, done, nrec = _jit.call_healing(
-                        kernel,
-                        k,
-                        m - off,
-                        self.n_sub,
-                        self.dt,
-                        self.dt_ctrl,
-                        X,
-                        U,
-                        Z,
-                        DER,
-                        P,
-                        indptr_a,
-                        indices_a,
-                        AD,
-                        BD,
-                        REF,
-                        XI,
-                        RING,
-                        team.SRC,
-                        team.PHI,
-                        NOISE[off:] if noisy else NOISE,
-                        rec_every,
-                        0,
-                        REC_X[written:],
-                        REC_U[written:],
-                        REC_GP[written:],
-                        REC_FF[written:] if rec_est else REC_FF,
-                        REC_Z[written:] if rec_est else REC_Z,
-                        rec_est,
-                        tilt_cos,
-                        FAIL,
-                        n < LANE_QUANTUM,
-                        FROZEN,
-                        XR,
-                        PL,
-                        WIND[off:] if WIND.shape[0] else WIND,
-                        SAT,
-                        *(() if plan is None else (AGE[off:], MODE[off:], SADD[off:] if SADD.shape[0] else SADD, *fault_state)),
-                    )
-                    written += nrec
-                    k += done
-                    off += done
-                    if stream_to is not None:
-                        flush()
-                    bar.update(k)
-                    if code == STATUS_RUNNING:
-                        continue
-                    bad = np.flatnonzero(FAIL * (1 - FROZEN))
-                    if R == 1:
-                        status = ExitStatus.DIVERGED
-                        reason = f"{why(code)} at t = {k * self.dt_ctrl:.3f} s (agents {[(int(b) % n) for b in bad[:8]]} of run(s) {sorted(set(int(b) // n for b in bad))})"
-                        run_status[0], run_reason[0], run_t_end[0] = status, reason, k * self.dt_ctrl
-                        stop = True
-                        break
-                    for r in sorted(set(int(b) // n for b in bad)):
-                        mine = bad[bad // n == r]
-                        run_status[r] = ExitStatus.DIVERGED
-                        run_reason[r] = f"{why(int(FAIL[mine[-1]]))} at t = {k * self.dt_ctrl:.3f} s (agents {[(int(b) % n) for b in mine[:8]]})"
-                        run_t_end[r] = k * self.dt_ctrl
-                        FROZEN[r * n : (r + 1) * n] = 1
-                    if FROZEN.all():
-                        stop = True
-                        break
-        except KeyboardInterrupt:
-            status = ExitStatus.INTERRUPTED
-            reason = f"interrupted at t = {k * self.dt_ctrl:.3f} s"
-            for r in range(R):
-                if run_status[r] == ExitStatus.COMPLETED:
-                    run_status[r], run_reason[r], run_t_end[r] = status, reason, k * self.dt_ctrl
-        except BaseException:
-            if stream_to is not None:
-                stream.abort()
-            raise
-        finally:
-            bar.close()
-        if R > 1 and status != ExitStatus.INTERRUPTED:
-            div = [r for r in range(R) if run_status[r] == ExitStatus.DIVERGED]
-            if div:
-                status = ExitStatus.DIVERGED
-                reason = "; ".join(f"run {r}: {run_reason[r]}" for r in div)
-        runs = (run_status, run_reason, run_t_end) if R > 1 else None
-        if R > 1 and FROZEN.any():  # the final state sample of a frozen run is NaN too
-            X = X.copy()
-            U = U.copy()
-            X[FROZEN != 0] = np.nan
-            U[FROZEN != 0] = np.nan
-        t_end = k * self.dt_ctrl
-        if PL.shape[0]:  # control periods integrated per run (a frozen run stopped counting at its end)
-            periods = np.maximum(np.round(np.asarray(run_t_end if R > 1 else [t_end]) / self.dt_ctrl), 1.0)
-            self.rotor_saturation = SAT.reshape(R, n) / periods[:, None]
-        if stream_to is not None:
-            # the final state sample (its input row is the last applied input)
-            if flushed == 0 or (flushed - 1) * rec_every * self.dt_ctrl != t_end:
-                # it has no control update: guidance, feedforward and estimate are held from the last record
-                gpl = gp_last.copy() if gp_last is not None else np.full((N, 3), np.nan)
-                gpl[FROZEN != 0] = np.nan
-                ffl = zl = None
-                if rec_est:
-                    ffl = ff_last.copy() if ff_last is not None else np.full((N, 4, 3), np.nan)
-                    zl = z_last.copy() if z_last is not None else np.full((N, 3, 5), np.nan)
-                    ffl[FROZEN != 0] = np.nan
-                    zl[FROZEN != 0] = np.nan
-                stream.append(np.array([t_end]), X[None], U[None], gpl[None], ffl[None] if rec_est else None, zl[None] if rec_est else None)
-            wall = _time.perf_counter() - t_wall
-            return stream.finish(status, reason, wall, runs, attrs=self._fault_attrs(plan, run_t_end, run_status, FAIL))
-        wall = _time.perf_counter() - t_wall
-        # final state sample (its input row is the last applied input)
-        REC_X[written] = X
-        REC_U[written] = U
-        # it has no control update: guidance, feedforward and estimate are held from the last record
-        # (a frozen run of a batch stays NaN)
-        REC_GP[written] = REC_GP[written - 1] if written else np.nan
-        if rec_est:
-            REC_FF[written] = REC_FF[written - 1] if written else np.nan
-            REC_Z[written] = REC_Z[written - 1] if written else np.nan
-        if R > 1 and FROZEN.any():
-            REC_GP[written][FROZEN != 0] = np.nan
-            if rec_est:
-                REC_FF[written][FROZEN != 0] = np.nan
-                REC_Z[written][FROZEN != 0] = np.nan
-        written += 1
-        times = np.concatenate([np.arange(written - 1) * rec_every * self.dt_ctrl, [t_end]])
-        if written >= 2 and times[-1] == times[-2]:
-            times = times[:-1]
-            written -= 1
-        ff = REC_FF[:written] if rec_est else None
-        z = REC_Z[:written] if rec_est else None
-        res = make_result(
-            self,
-            times,
-            REC_X[:written],
-            REC_U[:written],
-            REC_GP[:written],
-            ff,
-            z,
-            status,
-            reason,
-            wall,
-            runs,
-        )
-        if plan is not None:  # (without faults the Result's Dataset stays unbuilt until asked for)
-            res.dataset.attrs.update(self._fault_attrs(plan, run_t_end, run_status, FAIL))
-        return res
-
-    # ---- faults (issue 14) ------------------------------------------------------------
-    def _fault_plan(self):
-        """The batch's :class:`~flatform.faults.FaultPlan`, or None when no run has a ``faults`` section."""
-        if all(b.scenario.faults is None for b in self.built):
-            return None
-        from ..faults import FaultPlan
-
-        return FaultPlan(self.built, self.dt_ctrl)
-
-    def _fault_attrs(self, plan, t_end, status, fail) -> dict[str, str]:
-        """The runs' fault events and message counts as dataset attributes (a divergence is an event too); {} without faults."""
-        if plan is None:
-            return {}
-        n = self.n_agents
-        plan.divergences = [
-            (r, float(t_end[r]), [int(i) for i in np.flatnonzero(fail[r * n : (r + 1) * n])]) for r in range(self.n_runs) if status[r] == ExitStatus.DIVERGED
-        ]
-        return plan.attrs(t_end)
+        mode = self.scenarios[0].sim.parallel
+        parallel = mode == "on" or (mode == "auto" and N >= PARALLEL_MIN_AGENTS)
+        budget = Budget(chunk_agent_steps=CHUNK_AGENT_STEPS, noise_chunk_bytes=NOISE_CHUNK_BYTES, stream_chunk_bytes=STREAM_CHUNK_BYTES)
+        return CompiledRun(self, parallel, budget).run()
 
     # ---------------------------------------------------------------------------------
     def _run_numpy(self) -> Result:
         """Reference backend: see :func:`flatform.sim.numpy_backend.run_numpy`."""
-        res = run_numpy(self)
-        plan = getattr(self, "_numpy_fault_plan", None)
-        if plan is None:
-            return res
-        t_end = float(res.dataset.attrs.get("t_end_s", res.dataset["time"].values[-1]))
-        res.dataset.attrs.update(self._fault_attrs(plan, [t_end], [res.status], np.zeros(self.n_agents, dtype=np.int64)))
-        return res
+        return run_numpy(self)
 
 
 def simulate(

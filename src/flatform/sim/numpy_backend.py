@@ -20,6 +20,7 @@ import numpy as np
 from .. import agent as A
 from .._progress import Progress
 from ..control.base import Guidance
+from ..faults import fault_attrs, fault_plan
 from ..plant import RotorPlant, plant_dynamics, rotor_speed_command
 from ..results import ExitStatus, Result
 from ..vehicle import QuadrotorParams, body_rates, quadrotor_dynamics, rotation_matrix
@@ -161,7 +162,7 @@ def run_numpy(sim: Any) -> Result:
     msg = np.empty((n, A.MSG_LEN))
     gp = np.empty((n, 3))
     # ---- faults (issue 14): the same plan as the compiled backend's, drawn at once ----
-    plan = sim._numpy_fault_plan = sim._fault_plan()
+    plan = fault_plan([b], sim.dt_ctrl)
     if plan is not None:
         from ..faults import MODE_FALL, MODE_LAND, MODE_NORMAL, quantize
 
@@ -266,7 +267,7 @@ def run_numpy(sim: Any) -> Result:
         recs["ff"].append(recs["ff"][-1] if recs["ff"] else np.full((n, 4, 3), np.nan))
         recs["z"].append(recs["z"][-1] if recs["z"] else np.full((n, 3, 5), np.nan))
     st = sc.sim.record_estimates
-    return make_result(
+    res = make_result(
         sim,
         np.asarray(times),
         np.stack(recs["x"]),
@@ -278,3 +279,7 @@ def run_numpy(sim: Any) -> Result:
         reason,
         wall,
     )
+    if plan is not None:  # the events and message counts (issue 14); without faults the Dataset stays unbuilt
+        t_end = float(res.dataset.attrs.get("t_end_s", res.dataset["time"].values[-1]))
+        res.dataset.attrs.update(fault_attrs(plan, n, [t_end], [status == ExitStatus.DIVERGED], np.zeros(n, dtype=np.int64)))
+    return res
