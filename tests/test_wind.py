@@ -194,28 +194,37 @@ def test_setup_makes_the_batch_wind_chunks():
     assert np.array_equal(W[:, 4:], alone)
 
 
-def test_a_run_with_wind_builds_its_chunks_and_until_the_drag_exists_changes_nothing(monkeypatch):
+def test_a_run_with_wind_feeds_its_chunks_to_the_rotor_plant_and_the_ideal_plant_feels_nothing(monkeypatch):
     from flatform import simulate
-    from flatform.sim import engine
+    from flatform.sim import numba_backend
 
     sc = Scenario().with_overrides({"sim.duration": 2.0, "sim.record_estimates": False})
     windy = sc.with_overrides({"wind.kind": "dryden", "wind.speed_6m": 7.7})
     seen = []
-    real = engine.wind_chunk
+    real = numba_backend.wind_chunk
 
     def spy(fields, k0, m, n_total):
         out = real(fields, k0, m, n_total)
         seen.append(out.shape)
         return out
 
-    monkeypatch.setattr(engine, "wind_chunk", spy)
-    a = simulate(sc)
-    b = simulate(windy)
-    assert seen[0] == (0, 4, 3) and seen[-1][1:] == (4, 3) and sum(s[0] for s in seen[1:]) == sc.sim.n_steps
-    if not wind_warnings(windy):  # the plant has drag: the wind must show
-        assert not np.array_equal(a.dataset["states"].values, b.dataset["states"].values)
-    else:
-        assert np.array_equal(a.dataset["states"].values, b.dataset["states"].values)
+    monkeypatch.setattr(numba_backend, "wind_chunk", spy)
+    # the ideal plant (eq. 3) has no drag: a warning, no wind chunk, the same states
+    assert wind_warnings(windy)
+    a, b = simulate(sc), simulate(windy)
+    assert all(s[0] == 0 for s in seen)
+    assert np.array_equal(a.dataset["states"].values, b.dataset["states"].values)
+    # the rotor plant with the crazyflie's drag feels it: chunks of every period, other states
+    rotors = {"team.vehicle.preset": "crazyflie", "plant.kind": "rotors"}
+    calm, gusty = sc.with_overrides(rotors), windy.with_overrides(rotors)
+    assert not wind_warnings(gusty)
+    seen.clear()
+    c = simulate(calm)
+    assert all(s[0] == 0 for s in seen)
+    seen.clear()
+    d = simulate(gusty)
+    assert all(s[1:] == (4, 3) for s in seen) and sum(s[0] for s in seen) == sc.sim.n_steps
+    assert not np.array_equal(c.dataset["states"].values, d.dataset["states"].values)
 
 
 def test_wind_seed_overrides_the_run_seed():
