@@ -36,12 +36,14 @@ sys.path.insert(0, str(Path(__file__).parent))
 from run import _busy_s  # noqa: E402 - the one /proc/stat helper of the benchmarks
 
 BASE = "paper-simulation-stable/with-feedforward"
+#: ``--set FIELD=VALUE`` overrides added to every spec's ``[set]`` (e.g. records at 10 Hz, no estimates)
+EXTRA: dict = {}
 
 
 def _spec(n_runs: int, batch_size: int | None = None):
     from flatform.sweep import parse_spec
 
-    data = {"base": BASE, "seeds": n_runs, "set": {"sensors.position_noise_std": 0.005}}
+    data = {"base": BASE, "seeds": n_runs, "set": {"sensors.position_noise_std": 0.005, **EXTRA}}
     if batch_size:
         data["batch_size"] = batch_size
     return parse_spec(data)
@@ -143,8 +145,18 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds; the best of each is kept")
     ap.add_argument("--json", action="store_true", help="also print one JSON object as the last line")
     ap.add_argument("--rate-only", action="store_true", help="only the rate case")
+    ap.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", help="scenario override for every run (a JSON value, else a string; repeatable)"
+    )
     args = ap.parse_args(argv)
-    out: dict = {"nproc": os.cpu_count(), "loadavg_at_start": os.getloadavg()[0], "overhead": None, "dask": None}
+    for item in args.set:
+        field, _, value = item.partition("=")
+        try:
+            EXTRA[field] = json.loads(value)
+        except ValueError:
+            EXTRA[field] = value
+    out_set = dict(EXTRA)
+    out: dict = {"nproc": os.cpu_count(), "loadavg_at_start": os.getloadavg()[0], "overhead": None, "dask": None, "set": out_set}
     spec = _spec(args.overhead_runs, batch_size=16)
     if not args.rate_only:
         _overhead_and_dask(args, spec, out)
