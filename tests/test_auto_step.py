@@ -61,3 +61,20 @@ def test_a_batch_of_auto_runs_shares_the_smallest_step():
     b = _short(**{"sim.dt_physics": "auto"})
     res = simulate_batch([a, b])
     assert res.dataset.attrs["dt_physics"] == pytest.approx(resolve_dt_physics(a, simulate)[0])
+
+
+def test_auto_sees_a_fast_motor_where_rk4_at_the_control_period_goes_unstable():
+    # first-order motors (tau_m = 5 ms): RK4 on w' = -w / tau_m is stable only for h < 2.785 tau_m
+    # = 13.9 ms, so 20 ms diverges and auto must take 10 ms; with the crazyflie's own 72 ms, 20 ms
+    from flatform import Simulator
+
+    rotors = {"plant.kind": "rotors", "team.vehicle.preset": "crazyflie", "sim.duration": 10.0, "sim.settle_time": 5.0}
+    fast = get_scenario("hover-circle").with_overrides({**rotors, "plant.motor_time_constant": 0.005})
+    at20 = simulate(fast.with_overrides({"sim.dt_physics": 0.02}))
+    ref = simulate(fast.with_overrides({"sim.dt_physics": 1e-4}))
+    assert not (abs(at20.metrics()["formation_error_max_m"] - ref.metrics()["formation_error_max_m"]) < 1e-4)
+    assert Simulator(fast.with_overrides({"sim.dt_physics": "auto"})).dt == pytest.approx(0.01)
+    at10 = simulate(fast.with_overrides({"sim.dt_physics": 0.01}))
+    assert abs(at10.metrics()["formation_error_max_m"] - ref.metrics()["formation_error_max_m"]) < 1e-4
+    slow = get_scenario("hover-circle").with_overrides(rotors)  # the preset's tau_m = 72 ms
+    assert Simulator(slow.with_overrides({"sim.dt_physics": "auto"})).dt == pytest.approx(0.02)
