@@ -161,8 +161,22 @@ def test_lag_cost_takes_the_direct_path_for_irregular_samples():
     a = lag_costs(ref, t2, p, LAG_SHIFTS)
     b = lag_costs(ref, t2, p, LAG_SHIFTS, direct=True)
     assert np.array_equal(a, b)
-    every_other = lag_costs(ref, t[::2], p[::2], LAG_SHIFTS)  # h = 0.04 does not divide 0.02
-    assert np.array_equal(every_other, lag_costs(ref, t[::2], p[::2], LAG_SHIFTS, direct=True))
+    t3 = t[::2].copy()
+    t3[5] += 0.003  # irregular spacing of sparse records: the direct path too
+    assert np.array_equal(lag_costs(ref, t3, p[::2], LAG_SHIFTS), lag_costs(ref, t3, p[::2], LAG_SHIFTS, direct=True))
+
+
+@pytest.mark.parametrize("q", [2, 5])
+@pytest.mark.parametrize("kind", ["circle", "lemniscate"])
+def test_lag_cost_fast_path_for_sparse_records_equals_direct_evaluation(kind, q):
+    """Records every q-th control period (h = q x the shift step): the lattice of the shift step."""
+    from flatform.results import LAG_SHIFTS, lag_costs
+
+    ref, t, p = _lag_case(kind)
+    fast = lag_costs(ref, t[::q], p[::q], LAG_SHIFTS)
+    direct = lag_costs(ref, t[::q], p[::q], LAG_SHIFTS, direct=True)
+    scale = max(1e-12, float(np.max(np.abs(direct))))
+    assert np.max(np.abs(fast - direct)) <= 1e-9 * scale
 
 
 def test_lag_metric_unchanged_on_simulated_runs(res):

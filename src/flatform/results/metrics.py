@@ -93,7 +93,10 @@ def lag_costs(ref: Any, t: np.ndarray, p: np.ndarray, taus: np.ndarray, direct: 
     so the reference is evaluated on that lattice only (nt + ntau m points instead of
     nt ntau), and c = mean ||p||^2 - 2 mean p . r(t - tau) + mean ||r(t - tau)||^2 with the
     middle term as cross-correlations (FFT) and the last as sliding sums: ~100x cheaper for
-    a 100 s run. Otherwise (gaps, an irregular last sample) it evaluates every pair.
+    a 100 s run. When instead the shift step divides h (records every q-th period, h = q
+    step), the lattice has the step's spacing and the samples sit on every q-th point: the
+    same sums with the samples spread onto the lattice (zeros between). Otherwise (gaps, an
+    irregular last sample) it evaluates every pair.
     """
     nt, n = p.shape[0], p.shape[1]
     ntau = taus.shape[0]
@@ -109,24 +112,45 @@ def lag_costs(ref: Any, t: np.ndarray, p: np.ndarray, taus: np.ndarray, direct: 
             and np.allclose(np.diff(t), h, rtol=0.0, atol=1e-9 * max(h, 1e-300))
             and np.allclose(np.diff(taus), step, rtol=0.0, atol=1e-9 * step)
         ):
-            lattice = (h, m)
+            lattice = (h, m, 1)
+        elif m == 0 and step > 0:
+            q = round(h / step)
+            if (
+                q >= 2
+                and abs(h - q * step) <= 1e-9 * h
+                and abs(taus[0]) <= 1e-12
+                and np.allclose(np.diff(t), h, rtol=0.0, atol=1e-9 * h)
+                and np.allclose(np.diff(taus), step, rtol=0.0, atol=1e-9 * step)
+            ):
+                lattice = (step, 1, q)
     if lattice is None:
         shifted = ref.evaluate(t[None, :] - taus[:, None], order=0)[..., 0, :2]  # (ntau, nt, 2)
         return np.stack([np.mean(np.sum((p[None, :, i] - shifted) ** 2, axis=-1), axis=-1) for i in range(n)])
     from scipy.signal import correlate
 
-    h, m = lattice
-    nl = nt + m * (ntau - 1)  # lattice points t_0 - m (ntau - 1) h ... t_{nt-1}
-    lat_t = t[0] + (np.arange(nl) - m * (ntau - 1)) * h
+    g, m, q = lattice  # lattice spacing g; a shift moves m points, a sample q points
+    span = (nt - 1) * q + 1  # lattice points under one window
+    nl = span + m * (ntau - 1)  # lattice points t_0 - m (ntau - 1) g ... t_{nt-1}
+    lat_t = t[0] + (np.arange(nl) - m * (ntau - 1)) * g
     R = ref.evaluate(lat_t, order=0)[:, 0, :2]  # (nl, 2)
-    w0 = m * (ntau - 1) - m * np.arange(ntau)  # window start of shift k: samples w0 .. w0 + nt - 1
+    w0 = m * (ntau - 1) - m * np.arange(ntau)  # window start of shift k: samples at w0 + j q
     rr = np.sum(R**2, axis=-1)
-    cs = np.concatenate([[0.0], np.cumsum(rr)])
-    term_r = (cs[w0 + nt] - cs[w0]) / nt  # mean ||r(t - tau_k)||^2
+    if q == 1:
+        cs = np.concatenate([[0.0], np.cumsum(rr)])
+        term_r = (cs[w0 + nt] - cs[w0]) / nt  # mean ||r(t - tau_k)||^2
+    else:
+        ind = np.zeros(span)
+        ind[::q] = 1.0
+        term_r = correlate(rr, ind, mode="valid", method="auto")[w0] / nt
     out = np.empty((n, ntau))
     for i in range(n):
         pi = p[:, i, :]
-        cross = sum(correlate(R[:, d], pi[:, d], mode="valid", method="auto") for d in range(2))  # (nl - nt + 1,)
+        if q > 1:  # the samples spread onto the lattice
+            up = np.zeros((span, 2))
+            up[::q] = pi
+        else:
+            up = pi
+        cross = sum(correlate(R[:, d], up[:, d], mode="valid", method="auto") for d in range(2))  # (nl - span + 1,)
         out[i] = np.mean(np.sum(pi**2, axis=-1)) - 2.0 * cross[w0] / nt + term_r
     return out
 
